@@ -1,0 +1,66 @@
+cmake_minimum_required(VERSION 3.25)
+project(covlm VERSION 0.1.0 LANGUAGES CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE)
+  set(CMAKE_BUILD_TYPE RelWithDebInfo CACHE STRING "" FORCE)
+endif()
+
+option(COVLM_WERROR "Treat warnings as errors" ON)
+set(COVLM_WARNINGS -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion
+    -Wnon-virtual-dtor -Wold-style-cast -Woverloaded-virtual -Wnull-dereference)
+if(COVLM_WERROR)
+  list(APPEND COVLM_WARNINGS -Werror)
+endif()
+
+find_package(Threads REQUIRED)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(simdjson REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+find_package(SQLite3 REQUIRED)
+find_package(GTest REQUIRED)
+
+configure_file(cli/version.h.in ${CMAKE_BINARY_DIR}/generated/covlm/version.h @ONLY)
+
+# One library per top-level module; data flows builder -> db -> review -> exports.
+file(GLOB_RECURSE COVLM_BUILDER_SOURCES CONFIGURE_DEPENDS builder/*.cpp)
+list(FILTER COVLM_BUILDER_SOURCES EXCLUDE REGEX "_test\\.cpp$")
+add_library(covlm_builder STATIC ${COVLM_BUILDER_SOURCES})
+target_include_directories(covlm_builder PUBLIC ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR}/generated)
+target_compile_options(covlm_builder PRIVATE ${COVLM_WARNINGS})
+# Eigen and OpenCV headers trip our stricter warnings; they are system headers to us.
+target_include_directories(covlm_builder SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+target_compile_definitions(covlm_builder PRIVATE
+    COVLM_DEFAULT_TEMPLATES_DIR="${CMAKE_SOURCE_DIR}/templates")
+target_link_libraries(covlm_builder PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
+    simdjson::simdjson ${OpenCV_LIBS} Threads::Threads)
+
+file(GLOB COVLM_CLI_SOURCES CONFIGURE_DEPENDS cli/*.cpp)
+add_executable(covlm ${COVLM_CLI_SOURCES})
+target_compile_options(covlm PRIVATE ${COVLM_WARNINGS})
+target_link_libraries(covlm PRIVATE covlm_builder CLI11::CLI11)
+
+enable_testing()
+file(GLOB_RECURSE COVLM_TEST_SOURCES CONFIGURE_DEPENDS tests/*.cpp)
+add_executable(covlm_tests ${COVLM_TEST_SOURCES})
+target_compile_options(covlm_tests PRIVATE ${COVLM_WARNINGS})
+target_link_libraries(covlm_tests PRIVATE covlm_builder GTest::gtest GTest::gtest_main)
+target_compile_definitions(covlm_tests PRIVATE
+    COVLM_BINARY="$<TARGET_FILE:covlm>" COVLM_SHARED_DIR="${CMAKE_SOURCE_DIR}/../shared"
+    COVLM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+add_dependencies(covlm_tests covlm)
+include(GoogleTest)
+gtest_discover_tests(covlm_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+
+file(GLOB COVLM_BENCH_SOURCES CONFIGURE_DEPENDS bench/*.cpp)
+foreach(src ${COVLM_BENCH_SOURCES})
+  get_filename_component(name ${src} NAME_WE)
+  add_executable(${name} ${src})
+  target_compile_options(${name} PRIVATE ${COVLM_WARNINGS})
+  target_link_libraries(${name} PRIVATE covlm_builder)
+endforeach()

@@ -1,0 +1,9 @@
+// One function per subcommand; each parses its own arguments and returns the process exit code.
+#pragma once
+
+namespace covlm::cli {
+
+int RunSynth(int argc, char** argv);
+int RunInspect(int argc, char** argv);
+
+}  // namespace covlm::cli

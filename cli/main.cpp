@@ -1,0 +1,61 @@
+// covlm: one binary, one subcommand per job (see README "Commands").
+#include <cstdio>
+#include <cstring>
+#include <exception>
+#include <string_view>
+
+#include "cli/commands.h"
+#include "covlm/version.h"
+
+namespace {
+
+struct Command {
+  std::string_view name;
+  int (*run)(int, char**);
+  std::string_view summary;
+};
+
+constexpr Command kCommands[] = {
+    {"synth", covlm::cli::RunSynth, "write a synthetic V2X-Seq-SPD tree (with ground truth beside it)"},
+    {"inspect", covlm::cli::RunInspect, "read a V2X-Seq-SPD tree; print its summary and every problem"},
+};
+
+void print_help() {
+  std::printf("covlm %s: builds and reviews the CoVLM-Bench cooperative-driving benchmark\n\n",
+              covlm::kToolkitVersion);
+  std::printf("usage: covlm <command> [options]   (covlm <command> --help for its options)\n\n");
+  std::printf("commands:\n");
+  for (const auto& c : kCommands)
+    std::printf("  %-10.*s %.*s\n", static_cast<int>(c.name.size()), c.name.data(),
+                static_cast<int>(c.summary.size()), c.summary.data());
+  std::printf("\n  --help     this text\n  --version  the toolkit version\n");
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2) {
+    print_help();
+    return 2;
+  }
+  const std::string_view first = argv[1];
+  if (first == "--help" || first == "-h" || first == "help") {
+    print_help();
+    return 0;
+  }
+  if (first == "--version" || first == "-V") {
+    std::printf("covlm %s\n", covlm::kToolkitVersion);
+    return 0;
+  }
+  for (const auto& c : kCommands) {
+    if (c.name != first) continue;
+    try {
+      return c.run(argc - 1, argv + 1);
+    } catch (const std::exception& e) {
+      std::fprintf(stderr, "covlm %s: error: %s\n", argv[1], e.what());
+      return 1;
+    }
+  }
+  std::fprintf(stderr, "covlm: unknown command '%s' (see covlm --help)\n", argv[1]);
+  return 2;
+}

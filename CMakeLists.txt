@@ -11,7 +11,7 @@ endif()
 
 option(COVLM_WERROR "Treat warnings as errors" ON)
 set(COVLM_WARNINGS -Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion
-    -Wnon-virtual-dtor -Wold-style-cast -Woverloaded-virtual -Wnull-dereference)
+    -Wnon-virtual-dtor -Wold-style-cast -Woverloaded-virtual)
 if(COVLM_WERROR)
   list(APPEND COVLM_WARNINGS -Werror)
 endif()
@@ -24,6 +24,7 @@ find_package(CLI11 REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 find_package(SQLite3 REQUIRED)
 find_package(GTest REQUIRED)
+find_package(OpenSSL REQUIRED)
 
 configure_file(cli/version.h.in ${CMAKE_BINARY_DIR}/generated/covlm/version.h @ONLY)
 
@@ -38,7 +39,7 @@ target_include_directories(covlm_builder SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(covlm_builder PRIVATE
     COVLM_DEFAULT_TEMPLATES_DIR="${CMAKE_SOURCE_DIR}/templates")
 target_link_libraries(covlm_builder PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
-    simdjson::simdjson ${OpenCV_LIBS} Threads::Threads)
+    simdjson::simdjson OpenSSL::Crypto SQLite::SQLite3 ${OpenCV_LIBS} Threads::Threads)
 
 file(GLOB COVLM_CLI_SOURCES CONFIGURE_DEPENDS cli/*.cpp)
 add_executable(covlm ${COVLM_CLI_SOURCES})

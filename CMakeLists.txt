@@ -29,28 +29,28 @@ find_package(OpenSSL REQUIRED)
 configure_file(cli/version.h.in ${CMAKE_BINARY_DIR}/generated/covlm/version.h @ONLY)
 
 # One library per top-level module; data flows builder -> db -> review -> exports.
-file(GLOB_RECURSE COVLM_BUILDER_SOURCES CONFIGURE_DEPENDS builder/*.cpp)
+file(GLOB_RECURSE COVLM_BUILDER_SOURCES CONFIGURE_DEPENDS builder/*.cpp db/*.cpp exports/*.cpp)
 list(FILTER COVLM_BUILDER_SOURCES EXCLUDE REGEX "_test\\.cpp$")
-add_library(covlm_builder STATIC ${COVLM_BUILDER_SOURCES})
-target_include_directories(covlm_builder PUBLIC ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR}/generated)
-target_compile_options(covlm_builder PRIVATE ${COVLM_WARNINGS})
+add_library(covlm_core STATIC ${COVLM_BUILDER_SOURCES})
+target_include_directories(covlm_core PUBLIC ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR}/generated)
+target_compile_options(covlm_core PRIVATE ${COVLM_WARNINGS})
 # Eigen and OpenCV headers trip our stricter warnings; they are system headers to us.
-target_include_directories(covlm_builder SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
-target_compile_definitions(covlm_builder PRIVATE
+target_include_directories(covlm_core SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+target_compile_definitions(covlm_core PRIVATE
     COVLM_DEFAULT_TEMPLATES_DIR="${CMAKE_SOURCE_DIR}/templates")
-target_link_libraries(covlm_builder PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
+target_link_libraries(covlm_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
     simdjson::simdjson OpenSSL::Crypto SQLite::SQLite3 ${OpenCV_LIBS} Threads::Threads)
 
 file(GLOB COVLM_CLI_SOURCES CONFIGURE_DEPENDS cli/*.cpp)
 add_executable(covlm ${COVLM_CLI_SOURCES})
 target_compile_options(covlm PRIVATE ${COVLM_WARNINGS})
-target_link_libraries(covlm PRIVATE covlm_builder CLI11::CLI11)
+target_link_libraries(covlm PRIVATE covlm_core CLI11::CLI11)
 
 enable_testing()
 file(GLOB_RECURSE COVLM_TEST_SOURCES CONFIGURE_DEPENDS tests/*.cpp)
 add_executable(covlm_tests ${COVLM_TEST_SOURCES})
 target_compile_options(covlm_tests PRIVATE ${COVLM_WARNINGS})
-target_link_libraries(covlm_tests PRIVATE covlm_builder GTest::gtest GTest::gtest_main)
+target_link_libraries(covlm_tests PRIVATE covlm_core GTest::gtest GTest::gtest_main)
 target_compile_definitions(covlm_tests PRIVATE
     COVLM_BINARY="$<TARGET_FILE:covlm>" COVLM_SHARED_DIR="${CMAKE_SOURCE_DIR}/../shared"
     COVLM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
@@ -63,5 +63,5 @@ foreach(src ${COVLM_BENCH_SOURCES})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})
   target_compile_options(${name} PRIVATE ${COVLM_WARNINGS})
-  target_link_libraries(${name} PRIVATE covlm_builder)
+  target_link_libraries(${name} PRIVATE covlm_core)
 endforeach()

@@ -5,5 +5,8 @@ namespace covlm::cli {
 
 int RunSynth(int argc, char** argv);
 int RunInspect(int argc, char** argv);
+int RunBuild(int argc, char** argv);
+int RunStats(int argc, char** argv);
+int RunExport(int argc, char** argv);
 
 }  // namespace covlm::cli

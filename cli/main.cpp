@@ -18,6 +18,9 @@ struct Command {
 constexpr Command kCommands[] = {
     {"synth", covlm::cli::RunSynth, "write a synthetic V2X-Seq-SPD tree (with ground truth beside it)"},
     {"inspect", covlm::cli::RunInspect, "read a V2X-Seq-SPD tree; print its summary and every problem"},
+    {"build", covlm::cli::RunBuild, "fill the work database: key frames, L1 evidence, planning, CDQA"},
+    {"stats", covlm::cli::RunStats, "print the benchmark figures of a work database"},
+    {"export", covlm::cli::RunExport, "write release files (so far: the L1 files) from a work database"},
 };
 
 void print_help() {

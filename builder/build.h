@@ -1,0 +1,46 @@
+// `covlm build`: the rule stages (keyframes, evidence, planning, cdqa) from a V2X-Seq-SPD tree
+// into the work database. Each stage works sequence by sequence, commits each sequence in one
+// transaction with the digest of its inputs, and skips sequences already done with the same
+// inputs: a killed build resumes where it stopped, and the result does not depend on the
+// number of threads.
+#pragma once
+
+#include <cstdio>
+#include <filesystem>
+#include <map>
+#include <string>
+#include <vector>
+
+namespace covlm {
+
+struct BuildOptions {
+  std::filesystem::path spd_root;
+  std::filesystem::path work_db;
+  std::vector<std::string> stages{"keyframes", "evidence", "planning", "cdqa"};
+  std::filesystem::path split_file;  // empty: the official split
+  std::filesystem::path rules_file;  // empty: templates/rules-v1.json
+  std::filesystem::path templates_dir;  // empty: templates_dir()
+  int threads = 0;                   // 0: hardware threads
+  bool allow_problems = false;       // build even when the reader reports problems
+  FILE* log = stderr;                // progress and timings; nullptr for silence
+};
+
+struct StageReport {
+  std::string stage;
+  int sequences_run = 0, sequences_skipped = 0;
+  int frames = 0;
+  double seconds = 0;
+};
+
+struct BuildReport {
+  double read_seconds = 0;
+  std::vector<StageReport> stages;
+  std::vector<std::string> problems;  // the reader's, when allowed
+  int dropped_sequences = 0;          // in no kept split (test, or not listed)
+};
+
+// Throws std::runtime_error with a clear message on bad input (reader problems unless allowed,
+// a bad rules/split/templates file, a stage run before the stage it needs).
+BuildReport run_build(const BuildOptions& options);
+
+}  // namespace covlm

@@ -1,0 +1,119 @@
+#include "db/sqlite.h"
+
+#include <chrono>
+#include <thread>
+
+namespace covlm::db {
+
+void throw_sqlite(sqlite3* db, int rc, const char* what, const char* file, int line) {
+  std::string msg = std::string("SQLite error ") + std::to_string(rc) + " (" + sqlite3_errstr(rc) + ")";
+  if (db) msg += std::string(": ") + sqlite3_errmsg(db);
+  msg += std::string(" in ") + what + " at " + file + ":" + std::to_string(line);
+  throw SqliteError(msg);
+}
+
+Connection::Connection(const std::filesystem::path& path, bool create, Durability durability)
+    : path_(path.string()) {
+  const int flags = SQLITE_OPEN_READWRITE | (create ? SQLITE_OPEN_CREATE : 0) | SQLITE_OPEN_NOMUTEX;
+  const int rc = sqlite3_open_v2(path_.c_str(), &db_, flags, nullptr);
+  if (rc != SQLITE_OK) {
+    std::string msg = path_ + ": cannot open the work database: " + sqlite3_errstr(rc);
+    sqlite3_close(db_);
+    db_ = nullptr;
+    throw SqliteError(msg);
+  }
+  sqlite3_busy_timeout(db_, 30000);
+  exec("PRAGMA journal_mode=WAL");
+  exec(durability == Durability::Full ? "PRAGMA synchronous=FULL" : "PRAGMA synchronous=NORMAL");
+  exec("PRAGMA foreign_keys=ON");
+}
+
+Connection::~Connection() {
+  if (db_) sqlite3_close_v2(db_);
+}
+
+void Connection::exec(std::string_view sql) {
+  char* err = nullptr;
+  const std::string s(sql);
+  const int rc = sqlite3_exec(db_, s.c_str(), nullptr, nullptr, &err);
+  if (rc != SQLITE_OK) {
+    std::string msg = path_ + ": " + (err ? err : sqlite3_errstr(rc)) + " in: " + s.substr(0, 120);
+    sqlite3_free(err);
+    throw SqliteError(msg);
+  }
+}
+
+int Connection::user_version() {
+  Statement s(*this, "PRAGMA user_version");
+  s.step();
+  return s.integer(0);
+}
+
+void Connection::set_user_version(int v) { exec("PRAGMA user_version=" + std::to_string(v)); }
+
+Statement::Statement(Connection& c, std::string_view sql) : conn_(c) {
+  COVLM_SQLITE_CALL(c.handle(), sqlite3_prepare_v3(c.handle(), sql.data(), static_cast<int>(sql.size()),
+                                                   SQLITE_PREPARE_PERSISTENT, &stmt_, nullptr));
+}
+
+Statement::~Statement() { sqlite3_finalize(stmt_); }
+
+Statement& Statement::bind(int i, int64_t v) {
+  COVLM_SQLITE_CALL(conn_.handle(), sqlite3_bind_int64(stmt_, i, v));
+  return *this;
+}
+Statement& Statement::bind(int i, double v) {
+  COVLM_SQLITE_CALL(conn_.handle(), sqlite3_bind_double(stmt_, i, v));
+  return *this;
+}
+Statement& Statement::bind(int i, std::string_view v) {
+  COVLM_SQLITE_CALL(conn_.handle(), sqlite3_bind_text(stmt_, i, v.data(), static_cast<int>(v.size()),
+                                                      SQLITE_TRANSIENT));
+  return *this;
+}
+Statement& Statement::bind_null(int i) {
+  COVLM_SQLITE_CALL(conn_.handle(), sqlite3_bind_null(stmt_, i));
+  return *this;
+}
+
+bool Statement::step() {
+  const int rc = sqlite3_step(stmt_);
+  if (rc == SQLITE_ROW) return true;
+  if (rc == SQLITE_DONE) return false;
+  throw_sqlite(conn_.handle(), rc, sqlite3_sql(stmt_), __FILE__, __LINE__);
+}
+
+void Statement::run() {
+  while (step()) {
+  }
+}
+
+void Statement::reset() {
+  sqlite3_reset(stmt_);
+  sqlite3_clear_bindings(stmt_);
+}
+
+std::string Statement::text(int col) const {
+  const unsigned char* p = sqlite3_column_text(stmt_, col);
+  if (!p) return {};
+  return std::string(reinterpret_cast<const char*>(p), static_cast<size_t>(sqlite3_column_bytes(stmt_, col)));
+}
+
+Transaction::Transaction(Connection& c) : conn_(c) { conn_.exec("BEGIN IMMEDIATE"); }
+
+Transaction::~Transaction() {
+  if (!done_) {
+    try {
+      conn_.exec("ROLLBACK");
+    } catch (...) {
+      // A failed rollback leaves SQLite to roll back on close; nothing more we can do here.
+    }
+  }
+}
+
+void Transaction::commit() {
+  conn_.exec("COMMIT");
+  done_ = true;
+}
+
+}  // namespace covlm::db

@@ -1,0 +1,112 @@
+// A thin RAII layer over SQLite (after COLMAP's database_sqlite.cc): statements prepared once
+// and reset by a guard, a throwing check that names the call site, a transaction guard.
+#pragma once
+
+#include <sqlite3.h>
+
+#include <cstdint>
+#include <filesystem>
+#include <optional>
+#include <stdexcept>
+#include <string>
+#include <string_view>
+
+namespace covlm::db {
+
+struct SqliteError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
+[[noreturn]] void throw_sqlite(sqlite3* db, int rc, const char* what, const char* file, int line);
+#define COVLM_SQLITE_CALL(handle_, expr)                                              \
+  do {                                                                                \
+    const int covlm_rc_ = (expr);                                                     \
+    if (covlm_rc_ != SQLITE_OK && covlm_rc_ != SQLITE_DONE && covlm_rc_ != SQLITE_ROW) \
+      ::covlm::db::throw_sqlite((handle_), covlm_rc_, #expr, __FILE__, __LINE__);     \
+  } while (0)
+
+enum class Durability { Full, Normal };
+
+class Connection {
+ public:
+  // Opens (creating if asked) with WAL, a busy timeout, foreign keys on.
+  Connection(const std::filesystem::path& path, bool create, Durability durability);
+  ~Connection();
+  Connection(const Connection&) = delete;
+  Connection& operator=(const Connection&) = delete;
+
+  sqlite3* handle() const { return db_; }
+  const std::string& path() const { return path_; }
+  void exec(std::string_view sql);
+  int user_version();
+  void set_user_version(int v);
+  int64_t last_insert_rowid() const { return sqlite3_last_insert_rowid(db_); }
+
+ private:
+  sqlite3* db_ = nullptr;
+  std::string path_;
+};
+
+class Statement {
+ public:
+  Statement(Connection& c, std::string_view sql);
+  ~Statement();
+  Statement(const Statement&) = delete;
+  Statement& operator=(const Statement&) = delete;
+
+  Statement& bind(int i, int64_t v);
+  Statement& bind(int i, int v) { return bind(i, static_cast<int64_t>(v)); }
+  Statement& bind(int i, double v);
+  Statement& bind(int i, std::string_view v);
+  Statement& bind(int i, const char* v) { return bind(i, std::string_view(v)); }
+  Statement& bind(int i, const std::string& v) { return bind(i, std::string_view(v)); }
+  Statement& bind_null(int i);
+  template <typename T>
+  Statement& bind(int i, const std::optional<T>& v) {
+    return v ? bind(i, *v) : bind_null(i);
+  }
+
+  // True while a row is available.
+  bool step();
+  // Runs to completion (for statements without results).
+  void run();
+  void reset();
+
+  int64_t int64(int col) const { return sqlite3_column_int64(stmt_, col); }
+  int integer(int col) const { return sqlite3_column_int(stmt_, col); }
+  double real(int col) const { return sqlite3_column_double(stmt_, col); }
+  std::string text(int col) const;
+  bool is_null(int col) const { return sqlite3_column_type(stmt_, col) == SQLITE_NULL; }
+
+ private:
+  Connection& conn_;
+  sqlite3_stmt* stmt_ = nullptr;
+};
+
+// Resets a statement and clears its bindings when it goes out of scope.
+class ResetGuard {
+ public:
+  explicit ResetGuard(Statement& s) : s_(s) {}
+  ~ResetGuard() { s_.reset(); }
+  ResetGuard(const ResetGuard&) = delete;
+  ResetGuard& operator=(const ResetGuard&) = delete;
+
+ private:
+  Statement& s_;
+};
+
+// BEGIN IMMEDIATE ... COMMIT; rolls back unless commit() was called.
+class Transaction {
+ public:
+  explicit Transaction(Connection& c);
+  ~Transaction();
+  Transaction(const Transaction&) = delete;
+  Transaction& operator=(const Transaction&) = delete;
+  void commit();
+
+ private:
+  Connection& conn_;
+  bool done_ = false;
+};
+
+}  // namespace covlm::db

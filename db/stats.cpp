@@ -1,0 +1,163 @@
+#include "db/stats.h"
+
+#include <algorithm>
+#include <cstdio>
+
+namespace covlm::db {
+namespace {
+
+using ojson = nlohmann::ordered_json;
+
+// Rows of (key, count) from a two-column query.
+ojson counts(Connection& c, const std::string& sql) {
+  ojson out = ojson::object();
+  Statement s(c, sql);
+  while (s.step()) out[s.text(0)] = s.int64(1);
+  return out;
+}
+
+int64_t scalar(Connection& c, const std::string& sql) {
+  Statement s(c, sql);
+  return s.step() ? s.int64(0) : 0;
+}
+
+double median(std::vector<int64_t> v) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 ? static_cast<double>(v[n / 2]) : 0.5 * static_cast<double>(v[n / 2 - 1] + v[n / 2]);
+}
+
+double share(int64_t a, int64_t b) { return b ? static_cast<double>(a) / static_cast<double>(b) : 0.0; }
+
+}  // namespace
+
+ojson rule_layer_stats(WorkDb& db) {
+  Connection& c = db.conn();
+  ojson st = ojson::object();
+  st["frames"] = {{"total", scalar(c, "SELECT COUNT(*) FROM frames")},
+                  {"by_split", counts(c, "SELECT split, COUNT(*) FROM frames GROUP BY split ORDER BY split")},
+                  {"roadside_missing", scalar(c, "SELECT COUNT(*) FROM frames WHERE roadside_present = 0")},
+                  {"sequences", scalar(c, "SELECT COUNT(DISTINCT sequence_id) FROM frames")}};
+  st["cp_examples"] = {
+      {"total", scalar(c, "SELECT COUNT(*) FROM frames WHERE complete_horizon = 1")},
+      {"by_split", counts(c, "SELECT split, COUNT(*) FROM frames WHERE complete_horizon = 1 GROUP BY split ORDER BY split")}};
+
+  const int64_t objects = scalar(c, "SELECT COUNT(*) FROM objects");
+  const int64_t infra_only = scalar(c, "SELECT COUNT(*) FROM objects WHERE source = 'infra_only'");
+  ojson by_class = ojson::object();
+  {
+    Statement s(c, "SELECT category, source, COUNT(*) FROM objects GROUP BY category, source ORDER BY category, source");
+    while (s.step()) by_class[s.text(0)][s.text(1)] = s.int64(2);
+  }
+  st["objects"] = {{"total", objects},
+                   {"by_source", counts(c, "SELECT source, COUNT(*) FROM objects GROUP BY source ORDER BY source")},
+                   {"infra_only_share", share(infra_only, objects)},
+                   {"by_class_and_source", by_class},
+                   {"by_motion_state", counts(c, "SELECT motion_state, COUNT(*) FROM objects GROUP BY motion_state ORDER BY motion_state")}};
+
+  std::vector<int64_t> per_frame;
+  {
+    Statement s(c, "SELECT f.sample_id, COUNT(o.sample_id) FROM frames f LEFT JOIN objects o "
+                   "ON o.sample_id = f.sample_id AND o.source = 'infra_only' GROUP BY f.sample_id ORDER BY f.sample_id");
+    while (s.step()) per_frame.push_back(s.int64(1));
+  }
+  const int64_t with_infra = std::count_if(per_frame.begin(), per_frame.end(), [](int64_t n) { return n > 0; });
+  ojson hist = ojson::object();
+  for (int64_t n : per_frame) {
+    const std::string k = std::to_string(n);
+    hist[k] = hist.value(k, 0) + 1;
+  }
+  st["roadside_only_per_frame"] = {{"frames_with_any", with_infra},
+                                   {"frames_with_any_share", share(with_infra, static_cast<int64_t>(per_frame.size()))},
+                                   {"median", median(per_frame)},
+                                   {"histogram", hist}};
+
+  ojson tasks = ojson::object();
+  {
+    Statement s(c, "SELECT i.template_id, f.split, SUM(i.eligible), COUNT(*) FROM cdqa_items i JOIN frames f "
+                   "ON f.sample_id = i.sample_id WHERE i.use IN ('scored', 'diagnostic') "
+                   "GROUP BY i.template_id, f.split ORDER BY i.template_id, f.split");
+    while (s.step()) tasks[s.text(0)][s.text(1)] = {{"eligible", s.int64(2)}, {"items", s.int64(3)}};
+  }
+  ojson reasons = ojson::object();
+  {
+    Statement s(c, "SELECT template_id, exclusion_reason, COUNT(*) FROM cdqa_items WHERE eligible = 0 "
+                   "AND use IN ('scored', 'diagnostic') GROUP BY template_id, exclusion_reason ORDER BY template_id, exclusion_reason");
+    while (s.step()) reasons[s.text(0)][s.text(1)] = s.int64(2);
+  }
+  st["cdqa"] = {{"items", scalar(c, "SELECT COUNT(*) FROM cdqa_items")},
+                {"eligible_by_task_and_split", tasks},
+                {"exclusions", reasons}};
+
+  ojson commands = ojson::object(), maneuvers = ojson::object();
+  {
+    Statement s(c, "SELECT f.split, p.command, COUNT(*) FROM plans p JOIN frames f ON f.sample_id = p.sample_id "
+                   "WHERE p.complete = 1 GROUP BY f.split, p.command ORDER BY f.split, p.command");
+    while (s.step()) commands[s.text(0)][s.text(1)] = s.int64(2);
+  }
+  {
+    Statement s(c, "SELECT f.split, p.maneuver, COUNT(*) FROM plans p JOIN frames f ON f.sample_id = p.sample_id "
+                   "WHERE p.complete = 1 GROUP BY f.split, p.maneuver ORDER BY f.split, p.maneuver");
+    while (s.step()) maneuvers[s.text(0)][s.text(1)] = s.int64(2);
+  }
+  st["commands"] = commands;
+  st["maneuvers"] = maneuvers;
+  ojson meta = ojson::object();
+  for (const auto& [k, v] : db.all_meta()) meta[k] = v;
+  st["provenance"] = meta;
+  return st;
+}
+
+std::string format_rule_layer_stats(const ojson& st) {
+  std::string out;
+  char line[256];
+  auto add = [&](const char* fmt, auto... args) {
+    std::snprintf(line, sizeof line, fmt, args...);
+    out += line;
+  };
+  auto split_list = [](const ojson& m) {
+    std::string s;
+    for (const auto& [k, v] : m.items()) s += (s.empty() ? "" : ", ") + k + " " + std::to_string(v.get<int64_t>());
+    return s.empty() ? std::string("none") : s;
+  };
+  add("frames                 %lld (%s) in %lld sequences; roadside frame missing: %lld\n",
+      static_cast<long long>(st["frames"]["total"].get<int64_t>()), split_list(st["frames"]["by_split"]).c_str(),
+      static_cast<long long>(st["frames"]["sequences"].get<int64_t>()),
+      static_cast<long long>(st["frames"]["roadside_missing"].get<int64_t>()));
+  add("CP examples            %lld (%s)\n", static_cast<long long>(st["cp_examples"]["total"].get<int64_t>()),
+      split_list(st["cp_examples"]["by_split"]).c_str());
+  const auto& ob = st["objects"];
+  add("objects                %lld (%s)\n", static_cast<long long>(ob["total"].get<int64_t>()),
+      split_list(ob["by_source"]).c_str());
+  add("roadside-only share    %.1f%% of objects\n", 100.0 * ob["infra_only_share"].get<double>());
+  const auto& rf = st["roadside_only_per_frame"];
+  add("frames with roadside-only evidence  %lld (%.1f%%), median %.1f per frame\n",
+      static_cast<long long>(rf["frames_with_any"].get<int64_t>()), 100.0 * rf["frames_with_any_share"].get<double>(),
+      rf["median"].get<double>());
+  add("motion states          %s\n", split_list(ob["by_motion_state"]).c_str());
+  out += "objects per class      (both / ego_only / infra_only / unmatched)\n";
+  for (const auto& [cls, m] : ob["by_class_and_source"].items())
+    add("  %-14s %6lld %6lld %6lld %6lld\n", cls.c_str(), static_cast<long long>(m.value("both", 0)),
+        static_cast<long long>(m.value("ego_only", 0)), static_cast<long long>(m.value("infra_only", 0)),
+        static_cast<long long>(m.value("unmatched", 0)));
+  add("CDQA items             %lld\n", static_cast<long long>(st["cdqa"]["items"].get<int64_t>()));
+  out += "eligible per scored / diagnostic task (eligible/items per split)\n";
+  for (const auto& [task, m] : st["cdqa"]["eligible_by_task_and_split"].items()) {
+    std::string s;
+    for (const auto& [sp, v] : m.items())
+      s += (s.empty() ? "" : ", ") + sp + " " + std::to_string(v["eligible"].get<int64_t>()) + "/" +
+           std::to_string(v["items"].get<int64_t>());
+    add("  %-26s %s\n", task.c_str(), s.c_str());
+  }
+  for (const auto& [task, m] : st["cdqa"]["exclusions"].items())
+    for (const auto& [reason, n] : m.items())
+      add("  excluded %-17s %5lld  %s\n", task.c_str(), static_cast<long long>(n.get<int64_t>()), reason.c_str());
+  out += "commands (complete horizons)\n";
+  for (const auto& [sp, m] : st["commands"].items()) add("  %-6s %s\n", sp.c_str(), split_list(m).c_str());
+  out += "maneuver-QA references (A maintain, B slow, C brake, D change lane, E accelerate)\n";
+  for (const auto& [sp, m] : st["maneuvers"].items()) add("  %-6s %s\n", sp.c_str(), split_list(m).c_str());
+  return out;
+}
+
+}  // namespace covlm::db

@@ -1,0 +1,71 @@
+// The work database: schema, migrations (PRAGMA user_version) and every SQL statement the
+// builder's rule stages use. Other modules never write SQL.
+#pragma once
+
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "builder/layers/cdqa.h"
+#include "builder/layers/records.h"
+#include "db/sqlite.h"
+
+namespace covlm::db {
+
+inline constexpr int kSchemaVersion = 1;
+
+// The rule stages, in data-flow order; a stage's output depends on every earlier stage.
+inline const std::vector<std::string> kRuleStages = {"keyframes", "evidence", "planning", "cdqa"};
+
+class WorkDb {
+ public:
+  // Creates the file and the schema if needed; migrates older schemas; refuses newer ones.
+  explicit WorkDb(const std::filesystem::path& path, Durability durability = Durability::Full);
+  Connection& conn() { return conn_; }
+
+  // Key/value provenance (toolkit version, rules version and hash, source root, split file).
+  void set_meta(const std::string& key, const std::string& value);
+  std::optional<std::string> meta(const std::string& key);
+  std::map<std::string, std::string> all_meta();
+
+  // Resumption: a stage is done for a sequence when its rows were committed with the inputs'
+  // digest; writing a stage for a sequence clears the marks of the stages that read it.
+  bool stage_done(const std::string& stage, const std::string& sequence_id, const std::string& digest);
+  void mark_stage_done(const std::string& stage, const std::string& sequence_id, const std::string& digest);
+  void clear_later_stages(const std::string& stage, const std::string& sequence_id);
+  int stage_sequences_done(const std::string& stage);
+
+  // keyframes
+  void replace_frames(const std::string& sequence_id, const std::vector<FrameRecord>& frames);
+  std::vector<FrameRecord> frames(const std::string& sequence_id = "");
+  std::vector<std::string> sequences();
+
+  // evidence
+  void replace_objects(const std::string& sample_id, const std::vector<ObjectRecord>& objects);
+  std::vector<ObjectRecord> objects(const std::string& sample_id);
+
+  // planning
+  void replace_plan(const std::string& sample_id, const PlanningTarget& plan);
+  std::optional<PlanningTarget> plan(const std::string& sample_id);
+
+  // cdqa
+  void replace_cdqa(const std::string& sample_id, const FrameCdqa& cdqa,
+                    const std::vector<std::string>& conditions);
+  std::vector<CatalogEntry> catalog(const std::string& sample_id);
+  std::vector<CdqaItem> cdqa_items(const std::string& sample_id);
+  std::vector<std::pair<std::string, nlohmann::json>> bundles(const std::string& sample_id);
+
+  // Deletes a sequence's rows of one stage (and, through the cascade, nothing else).
+  void delete_stage_rows(const std::string& stage, const std::string& sequence_id);
+
+ private:
+  void migrate();
+  Connection conn_;
+};
+
+}  // namespace covlm::db

@@ -1,0 +1,141 @@
+#include <gtest/gtest.h>
+
+#include "builder/layers/cdqa.h"
+#include "builder/paths.h"
+#include "builder/rules.h"
+
+namespace covlm {
+namespace {
+
+const Rules& rules() {
+  static const Rules r = load_rules(default_rules_path());
+  return r;
+}
+const TemplateSet& templates() {
+  static const TemplateSet t = load_templates(templates_dir());
+  return t;
+}
+
+ObjectRecord obj(int index, SourceView src, double x_lat, double y_fwd, MotionState m,
+                 std::optional<double> future = std::nullopt) {
+  ObjectRecord o;
+  o.object_index = index;
+  o.source = src;
+  o.x_lateral = x_lat;
+  o.y_forward = y_fwd;
+  o.distance_m = std::hypot(x_lat, y_fwd);
+  o.motion = m;
+  o.category = "car";
+  o.future_distance_m = future;
+  return o;
+}
+
+const CdqaItem& item(const FrameCdqa& f, const std::string& id) {
+  for (const auto& i : f.items)
+    if (i.template_id == id) return i;
+  throw std::runtime_error("no item " + id);
+}
+
+FrameRecord frame() {
+  FrameRecord f;
+  f.sample_id = "val_000123";
+  f.ego_image = "vehicle-side/image/000123.jpg";
+  f.infra_image = "infrastructure-side/image/000045.jpg";
+  return f;
+}
+
+PlanningTarget straight_plan(double v) {
+  PlanningTarget p;
+  p.complete = true;
+  for (int i = 0; i < 6; ++i) p.waypoints[static_cast<size_t>(i)] = {0.0, v * 0.5 * (i + 1)};
+  p.v_first = p.v_last = p.v0 = v;
+  p.command = Command::GoStraight;
+  p.maneuver = 'A';
+  return p;
+}
+
+TEST(Templates, CatalogHasThePapersShape) {
+  const auto& t = templates();
+  EXPECT_EQ(t.templates.size(), 16u);
+  EXPECT_EQ(t.tasks.size(), 7u);
+  EXPECT_EQ(t.conditions, (std::vector<std::string>{"valid", "ego_only", "blank", "shuffled"}));
+  EXPECT_EQ(t.templates_sha256.size(), 64u);
+}
+
+TEST(Cdqa, CatalogOrdersByDistanceAndNumbersReleasedIds) {
+  std::vector<ObjectRecord> objs = {
+      obj(0, SourceView::InfraOnly, 0, 30, MotionState::GoingStraight),
+      obj(1, SourceView::Both, 2, 10, MotionState::GoingStraight),
+      obj(2, SourceView::Unmatched, 0, 5, MotionState::GoingStraight),   // not in the catalog
+      obj(3, SourceView::EgoOnly, 0, 20, MotionState::Parked),
+      obj(4, SourceView::InfraOnly, 0, 200, MotionState::GoingStraight),  // beyond 150 m
+  };
+  const auto cat = build_catalog(objs, rules().cdqa);
+  ASSERT_EQ(cat.size(), 3u);
+  EXPECT_EQ(cat[0].token, "O1");
+  EXPECT_EQ(cat[0].object_index, 1);
+  EXPECT_EQ(cat[0].released_id, "E1");
+  EXPECT_EQ(cat[1].released_id, "E2");
+  EXPECT_EQ(cat[2].released_id, "I1");
+}
+
+TEST(Cdqa, RuleAnswersForAFrame) {
+  std::vector<ObjectRecord> objs = {
+      obj(0, SourceView::EgoOnly, 0, 12, MotionState::Parked),                    // O1 parked: not queried
+      obj(1, SourceView::Both, 1, 20, MotionState::GoingStraight, 10.0),          // O2 = O_a, closer
+      obj(2, SourceView::InfraOnly, 1.5, 25, MotionState::MovingSlowly, 25.5),    // O3 = O_b, same
+      obj(3, SourceView::InfraOnly, -30, 40, MotionState::GoingStraight),         // O4
+  };
+  const auto f = build_frame_cdqa(frame(), objs, straight_plan(8), templates(), rules());
+  ASSERT_EQ(f.items.size(), 16u);
+  EXPECT_EQ(item(f, "relative_distance_1").rule_answer, "Closer");
+  EXPECT_EQ(item(f, "relative_distance_1").question_neutral,
+            "Will [O2] be closer, farther, or at roughly the same distance after three seconds?");
+  EXPECT_EQ(item(f, "relative_distance_1").question_released.find("[E2]") != std::string::npos, true);
+  EXPECT_EQ(item(f, "relative_distance_2").rule_answer, "Roughly the same");
+  EXPECT_TRUE(item(f, "relative_distance_2").eligible);
+  EXPECT_EQ(item(f, "roadside_only_identities").rule_answer, nlohmann::json({"O3", "O4"}));
+  EXPECT_EQ(item(f, "nearest_roadside_distance").rule_answer, format_distance(objs[2].distance_m));
+  EXPECT_EQ(item(f, "maneuver_choice").rule_answer, "Maintain current speed");
+  EXPECT_EQ(item(f, "scene_evidence_tier").rule_answer, "High");
+  EXPECT_EQ(item(f, "decision_change").rule_answer, "Yes");  // O3 is 1.5 m off the straight path
+  EXPECT_EQ(item(f, "critical_roadside_object").rule_answer["token"], "O3");
+  EXPECT_TRUE(item(f, "object_behavior_1").rule_answer.is_null());
+  ASSERT_EQ(f.bundles.size(), 4u);
+  EXPECT_EQ(f.bundles[0]["roadside_image"]["kind"], "paired");
+  EXPECT_EQ(f.bundles[1]["roadside_image"]["kind"], "none");
+  EXPECT_EQ(f.bundles[2]["tasks"].size(), 7u);
+  EXPECT_EQ(f.bundles[0]["tasks"][0]["question"], "Will [O2] be closer/farther in 3s?");
+  EXPECT_EQ(f.bundles[0]["catalog"].size(), 4u);
+}
+
+TEST(Cdqa, FrameWithoutRoadsideOnlyObjects) {
+  std::vector<ObjectRecord> objs = {obj(0, SourceView::Both, 0, 12, MotionState::GoingStraight)};
+  const auto f = build_frame_cdqa(frame(), objs, PlanningTarget{}, templates(), rules());
+  EXPECT_EQ(item(f, "roadside_only_identities").rule_answer, nlohmann::json::array());
+  EXPECT_EQ(item(f, "nearest_roadside_distance").rule_answer, "N/A");
+  EXPECT_EQ(item(f, "scene_evidence_tier").rule_answer, "Low");
+  EXPECT_EQ(item(f, "decision_change").rule_answer, "No");
+  const auto& rd2 = item(f, "relative_distance_2");
+  EXPECT_FALSE(rd2.eligible);
+  EXPECT_NE(rd2.exclusion_reason.find("ungrounded"), std::string::npos);
+  EXPECT_EQ(rd2.question_neutral.find("[none]") != std::string::npos, true);
+  // No future observation of O_a: excluded with the reason; no horizon: maneuver excluded.
+  const auto& rd1 = item(f, "relative_distance_1");
+  EXPECT_FALSE(rd1.eligible);
+  EXPECT_EQ(rd1.rule_answer, "Unable to determine");
+  EXPECT_NE(rd1.exclusion_reason.find("future"), std::string::npos);
+  EXPECT_FALSE(item(f, "maneuver_choice").eligible);
+  EXPECT_TRUE(item(f, "roadside_only_identities").eligible);
+}
+
+TEST(Cdqa, RelativeDistanceMargin) {
+  const auto& r = rules().cdqa;
+  EXPECT_EQ(relative_distance_answer(10, 9.1, r), "Roughly the same");  // margin 1 m
+  EXPECT_EQ(relative_distance_answer(10, 8.9, r), "Closer");
+  EXPECT_EQ(relative_distance_answer(100, 104, r), "Roughly the same");  // margin 5 m
+  EXPECT_EQ(relative_distance_answer(100, 106, r), "Farther");
+}
+
+}  // namespace
+}  // namespace covlm

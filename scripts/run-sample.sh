@@ -1,11 +1,19 @@
 #!/usr/bin/env bash
 # The main job on the bundled sample: install, build, generate a small synthetic V2X-Seq-SPD
-# tree and read it back. Later stages extend this same script until it ends in a release.
+# tree, read it back, build the rule layers and write the release files made so far. Later
+# stages extend this same script until it ends in a full release.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/install-deps.sh
 bash scripts/build.sh
 out=${COVLM_SAMPLE_DIR:-sample}
-./build/covlm synth --out "$out" --seed 7 --sequences 4 --frames 120 --images keyframes --force
-./build/covlm inspect --spd "$out/V2X-Seq-SPD"
-echo "sample tree: $out/V2X-Seq-SPD (ground truth: $out/ground-truth)"
+covlm=./build/covlm
+$covlm synth --out "$out" --seed 7 --sequences 4 --frames 120 --images keyframes --force
+$covlm inspect --spd "$out/V2X-Seq-SPD"
+rm -f "$out/work.db" "$out/work.db-wal" "$out/work.db-shm"
+$covlm build --spd "$out/V2X-Seq-SPD" --work "$out/work.db"
+$covlm stats --work "$out/work.db"
+$covlm export --work "$out/work.db" --out "$out/release" --layers L1
+echo "sample tree:   $out/V2X-Seq-SPD (ground truth beside it: $out/ground-truth)"
+echo "work database: $out/work.db"
+echo "release:       $out/release"

@@ -12,4 +12,9 @@ namespace covlm::synth {
 // Serialises points (x, y, z, intensity 0..255) as a binary PCD file's bytes.
 std::string pcd_bytes(const std::vector<Eigen::Vector4f>& points);
 
+// Reads a PCD file's bytes back as (x, y, z, intensity): DATA ascii or binary, any field order,
+// every field F 4 with COUNT 1 (intensity 0 when absent). Throws std::runtime_error naming the
+// offending header line on anything else (binary_compressed included).
+std::vector<Eigen::Vector4f> parse_pcd(const std::string& bytes);
+
 }  // namespace covlm::synth

@@ -27,7 +27,13 @@ struct Camera {
   int width = 1920, height = 1080;
 };
 
-// Deterministic: the same inputs give the same pixels.
+// Camera pose from a position, the world yaw of its viewing direction and a downward pitch
+// (radians, positive looks down), without roll; for tests, samples and simple rigs.
+geom::Rigid3 world_to_camera_looking(const Eigen::Vector3d& position, double yaw,
+                                     double pitch_down);
+
+// Deterministic: the same inputs give the same pixels. `signal_phase` < 0.5 shows red to
+// traffic on arms 0 and 2 (green on arms 1 and 3); >= 0.5 swaps them. Thread-safe.
 cv::Mat render_view(const RoadLayout& layout, const std::vector<RenderObject>& objects,
                     const Camera& camera, double signal_phase = 0.0);
 

@@ -87,6 +87,9 @@ struct VehicleFrame {
   int num_frames = 0;
   VehicleCalib calib;
   std::vector<Label> labels_lidar, labels_camera;
+  // Filled by the reader (not part of data_info.json): whether image_path and pointcloud_path
+  // exist. Trees may carry images at key frames only, so absence is not a problem.
+  bool image_present = false, pointcloud_present = false;
 };
 
 struct FrameRange {
@@ -106,6 +109,8 @@ struct InfraFrame {
   int num_frames = 0;
   InfraCalib calib;
   std::vector<Label> labels_virtuallidar, labels_camera;
+  // Filled by the reader, as for VehicleFrame.
+  bool image_present = false, pointcloud_present = false;
 };
 
 struct SystemErrorOffset {

@@ -1,0 +1,816 @@
+#include "builder/spd/reader.h"
+
+#include <dirent.h>
+#include <fcntl.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cerrno>
+#include <charconv>
+#include <cstring>
+#include <exception>
+#include <memory>
+#include <mutex>
+#include <system_error>
+#include <thread>
+#include <unordered_set>
+
+#include "builder/spd/json_access.h"
+
+namespace covlm::spd {
+namespace {
+namespace fs = std::filesystem;
+namespace dom = simdjson::dom;
+using json::FileChecker;
+using json::Path;
+
+constexpr std::string_view kVehicleSide = "vehicle-side";
+constexpr std::string_view kInfraSide = "infrastructure-side";
+constexpr std::string_view kCoopSide = "cooperative";
+
+std::string join(std::string_view a, std::string_view b) {
+  std::string out;
+  out.reserve(a.size() + 1 + b.size());
+  out.append(a);
+  out += '/';
+  out.append(b);
+  return out;
+}
+
+std::string in_quotes(std::string_view s) { return "\"" + std::string(s) + "\""; }
+
+std::string format_double(double v) {
+  char buf[64];
+  const auto r = std::to_chars(buf, buf + sizeof buf, v, std::chars_format::general, 3);
+  return std::string(buf, r.ptr);
+}
+
+// Why a path from data_info.json must not be followed, or "" when it is safe. The tree is input
+// only: a path must stay inside its side folder, so "../../etc/passwd" or "/etc/passwd" is
+// reported and never opened.
+std::string unsafe_path_reason(std::string_view p) {
+  if (p.empty()) return "expected a relative path, found an empty string";
+  if (p.find('\0') != std::string_view::npos) return "path contains a NUL character";
+  if (p.front() == '/')
+    return "absolute path " + in_quotes(p) + "; paths are relative to the side folder";
+  int depth = 0;
+  size_t pos = 0;
+  while (pos <= p.size()) {
+    size_t end = p.find('/', pos);
+    if (end == std::string_view::npos) end = p.size();
+    const std::string_view part = p.substr(pos, end - pos);
+    if (part == "..") {
+      if (--depth < 0) return "path " + in_quotes(p) + " leaves the side folder";
+    } else if (!part.empty() && part != ".") {
+      ++depth;
+    }
+    pos = end + 1;
+  }
+  return {};
+}
+
+// Opens files below the root through cached directory descriptors (openat), so the kernel walks
+// one path component per file instead of the whole absolute path, and answers "does this image
+// exist" from one listing per folder instead of one stat per frame. One per worker thread.
+class DirectoryCache {
+ public:
+  explicit DirectoryCache(std::string root) : root_(std::move(root)) {}
+  DirectoryCache(const DirectoryCache&) = delete;
+  DirectoryCache& operator=(const DirectoryCache&) = delete;
+  ~DirectoryCache() {
+    for (const auto& d : dirs_)
+      if (d->fd >= 0) ::close(d->fd);
+  }
+
+  // open(2) of root/rel; -1 with errno set on failure. O_NONBLOCK: a FIFO in the tree must not
+  // hang the reader (it is then reported as not a regular file).
+  int open_file(std::string_view rel) {
+    std::string_view name;
+    Dir* d = locate(rel, name);
+    if (d->fd < 0) {
+      errno = d->error;
+      return -1;
+    }
+    return ::openat(d->fd, std::string(name).c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK);
+  }
+
+  // Whether root/rel is a regular file (following symlinks), from the folder's listing.
+  bool is_regular_file(std::string_view rel) {
+    std::string_view name;
+    Dir* d = locate(rel, name);
+    if (d->fd < 0) return false;
+    if (!d->listed) list(*d);
+    return d->files.count(std::string(name)) > 0;
+  }
+
+ private:
+  struct Dir {
+    std::string rel;
+    int fd = -1;
+    int error = 0;  // errno of a failed open, replayed for every file below it
+    bool listed = false;
+    std::unordered_set<std::string> files;  // regular files (or links to them), once listed
+  };
+
+  // rel's folder (opened once) and the file name within it.
+  Dir* locate(std::string_view rel, std::string_view& name) {
+    const size_t slash = rel.rfind('/');
+    const std::string_view dir =
+        slash == std::string_view::npos ? std::string_view() : rel.substr(0, slash);
+    name = slash == std::string_view::npos ? rel : rel.substr(slash + 1);
+    // A tree has a dozen folders: a linear search beats hashing here.
+    for (auto& d : dirs_)
+      if (d->rel == dir) return d.get();
+    auto d = std::make_unique<Dir>();
+    d->rel = std::string(dir);
+    const std::string abs = dir.empty() ? root_ : join(root_, dir);
+    d->fd = ::open(abs.c_str(), O_RDONLY | O_DIRECTORY | O_CLOEXEC);
+    d->error = d->fd < 0 ? errno : 0;
+    dirs_.push_back(std::move(d));
+    return dirs_.back().get();
+  }
+
+  static void list(Dir& d) {
+    d.listed = true;
+    const int fd = ::dup(d.fd);
+    if (fd < 0) return;
+    DIR* dir = ::fdopendir(fd);
+    if (dir == nullptr) {
+      ::close(fd);
+      return;
+    }
+    while (const dirent* e = ::readdir(dir)) {
+      bool regular = e->d_type == DT_REG;
+      if (e->d_type == DT_LNK || e->d_type == DT_UNKNOWN) {  // resolve: a link to an image counts
+        struct stat st {};
+        regular = ::fstatat(d.fd, e->d_name, &st, 0) == 0 && S_ISREG(st.st_mode);
+      }
+      if (regular) d.files.emplace(e->d_name);
+    }
+    ::closedir(dir);
+  }
+
+  std::string root_;
+  std::vector<std::unique_ptr<Dir>> dirs_;
+};
+
+// Reads one JSON file at a time into a reused, padded buffer and parses it with a reused
+// simdjson parser. One per worker thread: the parsed document lives in the parser and is valid
+// only until the next parse.
+class JsonFileParser {
+ public:
+  explicit JsonFileParser(const std::string& root) : dirs_(root) {}
+
+  // Parses root/fc.file(); on failure records a whole-file problem and returns false.
+  bool parse(FileChecker& fc, dom::element& out) {
+    const int fd = dirs_.open_file(fc.file());
+    if (fd < 0) {
+      const int e = errno;
+      if (e == ENOENT || e == ENOTDIR)
+        fc.problem(std::string(), "missing file");
+      else
+        fc.problem(std::string(), "cannot open: " + std::generic_category().message(e));
+      return false;
+    }
+    // Fast path: open, one read, close. A regular file's read() returns all it has up to the
+    // size asked, so a short read is the end of the file. Should that ever not hold (or the file
+    // be something else), the parse fails and the careful path below decides.
+    size_t size = 0;
+    if (read_fast(fd, size) &&
+        parser_.parse(buf_.get(), size, false).get(out) == simdjson::SUCCESS) {
+      ::close(fd);
+      return true;
+    }
+    const bool read_ok = read_careful(fd, fc, size);
+    ::close(fd);
+    if (!read_ok) return false;
+    const auto err = parser_.parse(buf_.get(), size, false).get(out);
+    if (err == simdjson::SUCCESS) return true;
+    // simdjson does not say where; nlohmann's SAX parser does (only run on bad files).
+    const json::SyntaxErrorLocation loc = json::locate_syntax_error({buf_.get(), size});
+    std::string message = "malformed JSON: " + std::string(simdjson::error_message(err));
+    if (!loc.message.empty()) message += " (" + loc.message + ")";
+    fc.problem(loc.path, std::move(message));
+    return false;
+  }
+
+  bool is_regular_file(std::string_view rel) { return dirs_.is_regular_file(rel); }
+
+ private:
+  static constexpr size_t kInitialCapacity = 1 << 20;
+
+  // Room for `n` bytes plus simdjson's padding, keeping the first `keep` bytes.
+  void reserve(size_t n, size_t keep) {
+    if (n + simdjson::SIMDJSON_PADDING <= capacity_) return;
+    const size_t cap = std::max({n + simdjson::SIMDJSON_PADDING, 2 * capacity_, kInitialCapacity});
+    auto grown = std::make_unique_for_overwrite<char[]>(cap);
+    if (keep > 0) std::memcpy(grown.get(), buf_.get(), keep);
+    buf_ = std::move(grown);
+    capacity_ = cap;
+  }
+
+  bool read_fast(int fd, size_t& size) {
+    reserve(kInitialCapacity - simdjson::SIMDJSON_PADDING, 0);
+    size_t got = 0;
+    for (;;) {
+      const size_t room = capacity_ - simdjson::SIMDJSON_PADDING - got;
+      const ssize_t r = ::read(fd, buf_.get() + got, room);
+      if (r < 0) return false;
+      got += static_cast<size_t>(r);
+      if (r == 0 || static_cast<size_t>(r) < room) break;
+      reserve(2 * capacity_, got);  // filled the buffer: there may be more
+    }
+    size = got;
+    return true;
+  }
+
+  bool read_careful(int fd, FileChecker& fc, size_t& size) {
+    struct stat st {};
+    if (::fstat(fd, &st) != 0 || !S_ISREG(st.st_mode)) {
+      fc.problem(std::string(), "not a regular file");
+      return false;
+    }
+    if (::lseek(fd, 0, SEEK_SET) != 0) {
+      fc.problem(std::string(), "cannot read: " + std::generic_category().message(errno));
+      return false;
+    }
+    reserve(static_cast<size_t>(st.st_size), 0);
+    size_t got = 0;
+    for (;;) {
+      if (got + simdjson::SIMDJSON_PADDING == capacity_) reserve(2 * capacity_, got);
+      const ssize_t r = ::read(fd, buf_.get() + got, capacity_ - simdjson::SIMDJSON_PADDING - got);
+      if (r < 0 && errno == EINTR) continue;
+      if (r < 0) {
+        fc.problem(std::string(), "cannot read: " + std::generic_category().message(errno));
+        return false;
+      }
+      if (r == 0) break;
+      got += static_cast<size_t>(r);
+    }
+    size = got;
+    return true;
+  }
+
+  DirectoryCache dirs_;
+  dom::parser parser_;
+  std::unique_ptr<char[]> buf_;
+  size_t capacity_ = 0;
+};
+
+// ---------------------------------------------------------------------------------------------
+// data_info.json records
+
+template <class Frame>
+struct StringField {
+  std::string_view key;
+  std::string Frame::*member;
+  bool is_path;  // names a file under the side folder: must not escape it
+  bool required;
+};
+
+constexpr StringField<VehicleFrame> kVehicleStrings[] = {
+    {"image_path", &VehicleFrame::image_path, true, true},
+    {"pointcloud_path", &VehicleFrame::pointcloud_path, true, true},
+    {"calib_camera_intrinsic_path", &VehicleFrame::calib_camera_intrinsic_path, true, true},
+    {"calib_lidar_to_camera_path", &VehicleFrame::calib_lidar_to_camera_path, true, true},
+    {"calib_lidar_to_novatel_path", &VehicleFrame::calib_lidar_to_novatel_path, true, true},
+    {"calib_novatel_to_world_path", &VehicleFrame::calib_novatel_to_world_path, true, true},
+    {"label_camera_std_path", &VehicleFrame::label_camera_std_path, true, true},
+    {"label_lidar_std_path", &VehicleFrame::label_lidar_std_path, true, true},
+    {"intersection_loc", &VehicleFrame::intersection_loc, false, true},
+    {"frame_id", &VehicleFrame::frame_id, false, true},
+    {"start_frame_id", &VehicleFrame::start_frame_id, false, true},
+    {"end_frame_id", &VehicleFrame::end_frame_id, false, true},
+    {"sequence_id", &VehicleFrame::sequence_id, false, true},
+};
+
+// camera_ip/camera_id/lidar_id are known only from DAIR-V2X-C (format spec §2.2): optional.
+constexpr StringField<InfraFrame> kInfraStrings[] = {
+    {"image_path", &InfraFrame::image_path, true, true},
+    {"pointcloud_path", &InfraFrame::pointcloud_path, true, true},
+    {"calib_camera_intrinsic_path", &InfraFrame::calib_camera_intrinsic_path, true, true},
+    {"calib_virtuallidar_to_camera_path", &InfraFrame::calib_virtuallidar_to_camera_path, true,
+     true},
+    {"calib_virtuallidar_to_world_path", &InfraFrame::calib_virtuallidar_to_world_path, true, true},
+    {"label_camera_std_path", &InfraFrame::label_camera_std_path, true, true},
+    {"label_lidar_std_path", &InfraFrame::label_lidar_std_path, true, true},
+    {"intersection_loc", &InfraFrame::intersection_loc, false, true},
+    {"camera_ip", &InfraFrame::camera_ip, false, false},
+    {"camera_id", &InfraFrame::camera_id, false, false},
+    {"lidar_id", &InfraFrame::lidar_id, false, false},
+    {"frame_id", &InfraFrame::frame_id, false, true},
+    {"sequence_id", &InfraFrame::sequence_id, false, true},
+};
+
+template <class Frame, size_t N>
+void read_strings(FileChecker& fc, dom::object o, const Path& p,
+                  const StringField<Frame> (&fields)[N], Frame& f) {
+  for (const auto& sf : fields) {
+    std::string& s = f.*sf.member;
+    if (!fc.get_string(o, p, sf.key, s, sf.required) || !sf.is_path) continue;
+    if (std::string why = unsafe_path_reason(s); !why.empty()) fc.problem(p.key(sf.key), why);
+  }
+}
+
+void read_vehicle_record(FileChecker& fc, dom::object o, const Path& p, VehicleFrame& f) {
+  read_strings(fc, o, p, kVehicleStrings, f);
+  fc.get_timestamp(o, p, "image_timestamp", f.image_timestamp);
+  fc.get_timestamp(o, p, "pointcloud_timestamp", f.pointcloud_timestamp);
+  dom::element e;
+  if (fc.member(o, p, "num_frames", e)) fc.as_count(e, p.key("num_frames"), f.num_frames);
+}
+
+void read_infra_record(FileChecker& fc, dom::object o, const Path& p, InfraFrame& f) {
+  read_strings(fc, o, p, kInfraStrings, f);
+  fc.get_timestamp(o, p, "image_timestamp", f.image_timestamp);
+  fc.get_timestamp(o, p, "pointcloud_timestamp", f.pointcloud_timestamp);
+  dom::element e;
+  // The type of the infrastructure num_frames is unconfirmed (format spec §2.2); optional.
+  if (fc.member(o, p, "num_frames", e, false)) fc.as_count(e, p.key("num_frames"), f.num_frames);
+  const Path sp = p.key("valid_frames_splits");
+  dom::array splits;
+  if (fc.member(o, p, "valid_frames_splits", e) && fc.as_array(e, sp, splits)) {
+    size_t i = 0;
+    for (dom::element s : splits) {
+      const Path ip = sp.index(i++);
+      dom::object so;
+      if (!fc.as_object(s, ip, so)) continue;
+      FrameRange r;
+      fc.get_string(so, ip, "start_frame_id", r.start_frame_id);
+      fc.get_string(so, ip, "end_frame_id", r.end_frame_id);
+      f.valid_frames_splits.push_back(std::move(r));
+    }
+  }
+}
+
+void read_coop_record(FileChecker& fc, dom::object o, const Path& p, CoopPair& c) {
+  fc.get_string(o, p, "vehicle_frame", c.vehicle_frame);
+  fc.get_string(o, p, "infrastructure_frame", c.infrastructure_frame);
+  fc.get_string(o, p, "vehicle_sequence", c.vehicle_sequence);
+  fc.get_string(o, p, "infrastructure_sequence", c.infrastructure_sequence);
+  const Path op = p.key("system_error_offset");
+  dom::element e;
+  if (!fc.member(o, p, "system_error_offset", e)) return;
+  std::string_view s;
+  if (e.get_string().get(s) == simdjson::SUCCESS && s.empty()) {
+    // DAIR-V2X-C wrote "" for "no offset" (format spec §2.3); SPD readers add the numbers
+    // directly, so "" is read as a zero offset and is not a problem.
+    c.system_error_offset = {};
+    return;
+  }
+  dom::object oo;
+  if (e.get_object().get(oo) != simdjson::SUCCESS) {
+    fc.problem(op, "expected an object {delta_x, delta_y} (or \"\"), found " + json::describe(e));
+    return;
+  }
+  fc.get_number(oo, op, "delta_x", c.system_error_offset.delta_x);
+  fc.get_number(oo, op, "delta_y", c.system_error_offset.delta_y);
+}
+
+// Parses one data_info.json: a JSON array of flat objects. Records that are not objects are
+// reported and skipped (there is no frame to keep); every object becomes a frame, however
+// broken, so counts stay meaningful. `json_index[k]` is the array position of records[k].
+template <class Record, class ReadFn>
+void read_data_info(JsonFileParser& jp, FileChecker& fc, std::vector<Record>& records,
+                    std::vector<size_t>& json_index, ReadFn read_record) {
+  dom::element root;
+  if (!jp.parse(fc, root)) return;
+  const Path rp;
+  dom::array a;
+  if (root.get_array().get(a) != simdjson::SUCCESS) {
+    fc.problem(rp, "expected an array of frame records, found " + json::describe(root));
+    return;
+  }
+  records.reserve(a.size());
+  size_t i = 0;
+  for (dom::element e : a) {
+    const Path p = rp.index(i);
+    dom::object o;
+    if (fc.as_object(e, p, o)) {
+      records.emplace_back();
+      read_record(fc, o, p, records.back());
+      json_index.push_back(i);
+    }
+    ++i;
+  }
+}
+
+// Indexes frames by id; a repeated id is a problem and only the first is indexed.
+template <class Frame>
+void index_frames(FileChecker& fc, const std::vector<Frame>& frames,
+                  const std::vector<size_t>& json_index,
+                  std::unordered_map<std::string, size_t>& index) {
+  index.reserve(frames.size());
+  const Path rp;
+  for (size_t k = 0; k < frames.size(); ++k) {
+    const std::string& id = frames[k].frame_id;
+    if (id.empty()) continue;
+    const auto [it, inserted] = index.emplace(id, k);
+    if (!inserted)
+      fc.problem(rp.index(json_index[k]).key("frame_id"),
+                 "duplicate frame id " + in_quotes(id) + " (first at [" +
+                     std::to_string(json_index[it->second]) + "])");
+  }
+}
+
+void check_coop_pairs(FileChecker& fc, Dataset& ds, const std::vector<size_t>& json_index) {
+  const Path rp;
+  ds.coop_index.reserve(ds.coop.size());
+  for (size_t k = 0; k < ds.coop.size(); ++k) {
+    const CoopPair& c = ds.coop[k];
+    const Path p = rp.index(json_index[k]);
+    if (!c.vehicle_frame.empty()) {
+      const auto [it, inserted] = ds.coop_index.emplace(c.vehicle_frame, k);
+      if (!inserted)
+        fc.problem(p.key("vehicle_frame"), "duplicate vehicle_frame " + in_quotes(c.vehicle_frame) +
+                                               " (first at [" +
+                                               std::to_string(json_index[it->second]) + "])");
+      if (std::string why = unsafe_path_reason("label/" + c.vehicle_frame + ".json"); !why.empty())
+        fc.problem(p.key("vehicle_frame"), "cannot name a cooperative label file: " + why);
+    }
+    const VehicleFrame* vf = c.vehicle_frame.empty() ? nullptr : ds.find_vehicle(c.vehicle_frame);
+    const InfraFrame* inf =
+        c.infrastructure_frame.empty() ? nullptr : ds.find_infra(c.infrastructure_frame);
+    if (!c.vehicle_frame.empty() && vf == nullptr)
+      fc.problem(p.key("vehicle_frame"), "names vehicle frame " + in_quotes(c.vehicle_frame) +
+                                             ", which vehicle-side/data_info.json does not list");
+    if (!c.infrastructure_frame.empty() && inf == nullptr)
+      fc.problem(p.key("infrastructure_frame"),
+                 "names infrastructure frame " + in_quotes(c.infrastructure_frame) +
+                     ", which infrastructure-side/data_info.json does not list");
+    if (!c.vehicle_sequence.empty() && !c.infrastructure_sequence.empty() &&
+        c.vehicle_sequence != c.infrastructure_sequence)
+      fc.problem(p.key("infrastructure_sequence"), "expected the vehicle_sequence " +
+                                                       in_quotes(c.vehicle_sequence) + ", found " +
+                                                       in_quotes(c.infrastructure_sequence));
+    // A frame whose own sequence_id could not be read was reported already; comparing with ""
+    // would only add noise.
+    if (vf != nullptr && !c.vehicle_sequence.empty() && !vf->sequence_id.empty() &&
+        vf->sequence_id != c.vehicle_sequence)
+      fc.problem(p.key("vehicle_sequence"),
+                 "expected " + in_quotes(vf->sequence_id) + " (the sequence_id of vehicle frame " +
+                     in_quotes(c.vehicle_frame) + "), found " + in_quotes(c.vehicle_sequence));
+    if (inf != nullptr && !c.infrastructure_sequence.empty() && !inf->sequence_id.empty() &&
+        inf->sequence_id != c.infrastructure_sequence)
+      fc.problem(p.key("infrastructure_sequence"),
+                 "expected " + in_quotes(inf->sequence_id) +
+                     " (the sequence_id of infrastructure frame " +
+                     in_quotes(c.infrastructure_frame) + "), found " +
+                     in_quotes(c.infrastructure_sequence));
+  }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Calibration and labels
+
+// Checks a loaded rotation and stores its projection onto SO(3), so inverses and chains built
+// from it are exact. A matrix outside the tolerance or with determinant -1 is a problem; the
+// projection is stored anyway so downstream code always holds a proper rotation.
+void accept_rotation(FileChecker& fc, const Path& at, const Eigen::Matrix3d& R, double tolerance,
+                     Eigen::Matrix3d& out) {
+  const double err = geom::orthonormality_error(R);
+  const double det = R.determinant();
+  if (err > tolerance) {
+    fc.problem(at, "not orthonormal: max |R^T R - I| = " + format_double(err) +
+                       " exceeds the tolerance " + format_double(tolerance) +
+                       (det < 0 ? " (and determinant " + format_double(det) + ")" : ""));
+  } else if (det < 0) {
+    fc.problem(at, "a reflection, not a rotation: determinant " + format_double(det));
+  }
+  out = geom::nearest_rotation(R);
+}
+
+void read_rigid(FileChecker& fc, dom::object o, const Path& p, double tolerance, geom::Rigid3& T) {
+  dom::element e;
+  std::array<double, 9> r{};
+  const Path rp = p.key("rotation");
+  if (fc.member(o, p, "rotation", e) && fc.as_matrix(e, rp, 3, 3, r)) {
+    const Eigen::Matrix3d R =
+        Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(r.data());
+    accept_rotation(fc, rp, R, tolerance, T.R);
+  }
+  std::array<double, 3> t{};
+  if (fc.member(o, p, "translation", e) && fc.as_matrix(e, p.key("translation"), 3, 1, t))
+    T.t = Eigen::Vector3d(t[0], t[1], t[2]);
+}
+
+void read_rigid_file(FileChecker& fc, dom::element root, double tolerance, geom::Rigid3& T) {
+  const Path rp;
+  dom::object o;
+  if (fc.as_object(root, rp, o)) read_rigid(fc, o, rp, tolerance, T);
+}
+
+// lidar_to_novatel is wrapped in "transform" in the release; several DAIR tools also accept
+// the bare form (`if 'transform' in calib`), and so do we.
+void read_lidar_to_novatel(FileChecker& fc, dom::element root, double tolerance, geom::Rigid3& T) {
+  const Path rp;
+  dom::object o;
+  if (!fc.as_object(root, rp, o)) return;
+  dom::element e;
+  if (!fc.member(o, rp, "transform", e, false)) {
+    read_rigid(fc, o, rp, tolerance, T);
+    return;
+  }
+  const Path tp = rp.key("transform");
+  dom::object to;
+  if (fc.as_object(e, tp, to)) read_rigid(fc, to, tp, tolerance, T);
+}
+
+// cam_K (9 values) or a 3x4 P whose left 3x3 is K; UniV2X tries P first, as we do.
+void read_intrinsics(FileChecker& fc, dom::element root, Intrinsics& k) {
+  const Path rp;
+  dom::object o;
+  if (!fc.as_object(root, rp, o)) return;
+  dom::element e;
+  if (fc.member(o, rp, "P", e, false)) {
+    std::array<double, 12> P{};
+    if (fc.as_matrix(e, rp.key("P"), 3, 4, P)) {
+      for (int r = 0; r < 3; ++r)
+        for (int c = 0; c < 3; ++c) k.K(r, c) = P[static_cast<size_t>(4 * r + c)];
+      k.from_P = true;
+    }
+  } else if (fc.member(o, rp, "cam_K", e, false)) {
+    std::array<double, 9> K{};
+    if (fc.as_matrix(e, rp.key("cam_K"), 3, 3, K))
+      k.K = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(K.data());
+  } else {
+    fc.problem(rp.key("cam_K"), "required key missing (and no 3x4 P either)");
+  }
+  if (fc.member(o, rp, "cam_D", e, false)) {
+    const Path dp = rp.key("cam_D");
+    dom::array a;
+    if (fc.as_array(e, dp, a)) {
+      k.D.assign(a.size(), 0.0);
+      size_t i = 0;
+      for (dom::element v : a) {
+        fc.as_number(v, dp.index(i), k.D[i]);
+        ++i;
+      }
+    }
+  }
+}
+
+void read_numbers_of(FileChecker& fc, dom::object o, const Path& p, std::string_view key,
+                     std::initializer_list<std::pair<std::string_view, double*>> fields) {
+  dom::element e;
+  dom::object inner;
+  const Path ip = p.key(key);
+  if (!fc.member(o, p, key, e) || !fc.as_object(e, ip, inner)) return;
+  for (const auto& [name, out] : fields) fc.get_number(inner, ip, name, *out);
+}
+
+void read_label_fields(FileChecker& fc, dom::object o, const Path& p, Label& l) {
+  fc.get_string(o, p, "token", l.token);
+  std::string type;
+  if (fc.get_string(o, p, "type", type)) {
+    if (auto c = parse_class(type)) {
+      l.type = *c;
+    } else {
+      fc.problem(p.key("type"),
+                 "unknown class " + in_quotes(type) +
+                     " (expected one of Car, Truck, Van, Bus, Pedestrian, Cyclist, Tricyclist, "
+                     "Motorcyclist, Barrowlist, TrafficCone)");
+    }
+  }
+  // The release has no tracking for TrafficCone (format spec §3.1); what its track_id holds is
+  // unconfirmed, so only cones may leave it out.
+  fc.get_string(o, p, "track_id", l.track_id, l.type != ObjectClass::TrafficCone);
+  fc.get_int(o, p, "truncated_state", l.truncated_state);
+  fc.get_int(o, p, "occluded_state", l.occluded_state);
+  fc.get_number(o, p, "alpha", l.alpha);
+  read_numbers_of(fc, o, p, "2d_box",
+                  {{"xmin", &l.box2d.xmin},
+                   {"ymin", &l.box2d.ymin},
+                   {"xmax", &l.box2d.xmax},
+                   {"ymax", &l.box2d.ymax}});
+  read_numbers_of(fc, o, p, "3d_dimensions", {{"h", &l.h}, {"w", &l.w}, {"l", &l.l}});
+  read_numbers_of(fc, o, p, "3d_location",
+                  {{"x", &l.center.x()}, {"y", &l.center.y()}, {"z", &l.center.z()}});
+  fc.get_number(o, p, "rotation", l.yaw);
+}
+
+void read_label_fields(FileChecker& fc, dom::object o, const Path& p, CoopLabel& l) {
+  read_label_fields(fc, o, p, static_cast<Label&>(l));
+  std::string side;
+  if (fc.get_string(o, p, "from_side", side)) {
+    if (auto s = parse_from_side(side))
+      l.from_side = *s;
+    else
+      fc.problem(p.key("from_side"),
+                 "unknown from_side " + in_quotes(side) + " (expected veh, inf or coop)");
+  }
+  fc.get_timestamp(o, p, "veh_pointcloud_timestamp", l.veh_pointcloud_timestamp);
+  fc.get_timestamp(o, p, "inf_pointcloud_timestamp", l.inf_pointcloud_timestamp);
+  fc.get_string(o, p, "veh_frame_id", l.veh_frame_id);
+  fc.get_string(o, p, "inf_frame_id", l.inf_frame_id);
+  fc.get_string(o, p, "veh_track_id", l.veh_track_id);
+  fc.get_string(o, p, "inf_track_id", l.inf_track_id);
+  fc.get_string(o, p, "veh_token", l.veh_token);
+  fc.get_string(o, p, "inf_token", l.inf_token);
+}
+
+// A label file is an array of boxes. A box with any problem is left out (a box with a guessed
+// class or centre would mislead every later stage); the problem list says which and why.
+template <class L>
+void read_label_file(FileChecker& fc, dom::element root, std::vector<L>& out) {
+  const Path rp;
+  dom::array a;
+  if (!fc.as_array(root, rp, a)) return;
+  out.reserve(a.size());
+  size_t i = 0;
+  for (dom::element e : a) {
+    const Path p = rp.index(i++);
+    dom::object o;
+    if (!fc.as_object(e, p, o)) continue;
+    L l;
+    const size_t before = fc.problem_count();
+    read_label_fields(fc, o, p, l);
+    if (fc.problem_count() == before) out.push_back(std::move(l));
+  }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Per-frame work (run on the worker threads; each touches only its own frame and problems)
+
+struct FrameLoader {
+  const ReadOptions& options;
+  JsonFileParser& parser;
+
+  // Parses side/rel and hands the root element to `fn`. Unsafe or empty paths were reported on
+  // data_info.json and are skipped here.
+  template <class Fn>
+  void with_file(std::string_view side, const std::string& rel, std::vector<Problem>& out,
+                 Fn&& fn) {
+    if (!unsafe_path_reason(rel).empty()) return;
+    FileChecker fc(join(side, rel), out);
+    dom::element doc;
+    if (parser.parse(fc, doc)) fn(fc, doc);
+  }
+
+  bool present(std::string_view side, const std::string& rel) const {
+    return options.check_media && unsafe_path_reason(rel).empty() &&
+           parser.is_regular_file(join(side, rel));
+  }
+
+  void load(VehicleFrame& f, std::vector<Problem>& out) {
+    const double tol = options.rotation_tolerance;
+    VehicleCalib& c = f.calib;
+    with_file(kVehicleSide, f.calib_camera_intrinsic_path, out,
+              [&](FileChecker& fc, dom::element d) { read_intrinsics(fc, d, c.intrinsics); });
+    with_file(
+        kVehicleSide, f.calib_lidar_to_camera_path, out,
+        [&](FileChecker& fc, dom::element d) { read_rigid_file(fc, d, tol, c.lidar_to_camera); });
+    with_file(kVehicleSide, f.calib_lidar_to_novatel_path, out,
+              [&](FileChecker& fc, dom::element d) {
+                read_lidar_to_novatel(fc, d, tol, c.lidar_to_novatel);
+              });
+    with_file(
+        kVehicleSide, f.calib_novatel_to_world_path, out,
+        [&](FileChecker& fc, dom::element d) { read_rigid_file(fc, d, tol, c.novatel_to_world); });
+    if (options.load_labels) {
+      with_file(kVehicleSide, f.label_lidar_std_path, out,
+                [&](FileChecker& fc, dom::element d) { read_label_file(fc, d, f.labels_lidar); });
+      with_file(kVehicleSide, f.label_camera_std_path, out,
+                [&](FileChecker& fc, dom::element d) { read_label_file(fc, d, f.labels_camera); });
+    }
+    f.image_present = present(kVehicleSide, f.image_path);
+    f.pointcloud_present = present(kVehicleSide, f.pointcloud_path);
+  }
+
+  void load(InfraFrame& f, std::vector<Problem>& out) {
+    const double tol = options.rotation_tolerance;
+    InfraCalib& c = f.calib;
+    with_file(kInfraSide, f.calib_camera_intrinsic_path, out,
+              [&](FileChecker& fc, dom::element d) { read_intrinsics(fc, d, c.intrinsics); });
+    with_file(kInfraSide, f.calib_virtuallidar_to_camera_path, out,
+              [&](FileChecker& fc, dom::element d) {
+                read_rigid_file(fc, d, tol, c.virtuallidar_to_camera);
+              });
+    with_file(kInfraSide, f.calib_virtuallidar_to_world_path, out,
+              [&](FileChecker& fc, dom::element d) {
+                read_rigid_file(fc, d, tol, c.virtuallidar_to_world);
+              });
+    if (options.load_labels) {
+      with_file(kInfraSide, f.label_lidar_std_path, out, [&](FileChecker& fc, dom::element d) {
+        read_label_file(fc, d, f.labels_virtuallidar);
+      });
+      with_file(kInfraSide, f.label_camera_std_path, out,
+                [&](FileChecker& fc, dom::element d) { read_label_file(fc, d, f.labels_camera); });
+    }
+    f.image_present = present(kInfraSide, f.image_path);
+    f.pointcloud_present = present(kInfraSide, f.pointcloud_path);
+  }
+
+  void load(CoopPair& p, std::vector<Problem>& out) {
+    if (!options.load_labels || p.vehicle_frame.empty()) return;
+    with_file(kCoopSide, "label/" + p.vehicle_frame + ".json", out,
+              [&](FileChecker& fc, dom::element d) { read_label_file(fc, d, p.labels); });
+  }
+};
+
+// Runs fn(task) for task in [0, count) on `threads` threads pulling from one atomic counter.
+// The first exception (only std::bad_alloc is expected) stops the others and is rethrown.
+template <class MakeWorker>
+void run_pool(size_t count, int threads, MakeWorker make_worker) {
+  std::atomic<size_t> next{0};
+  std::exception_ptr failure;
+  std::mutex failure_mutex;
+  const auto body = [&] {
+    try {
+      auto work = make_worker();
+      for (size_t t; (t = next.fetch_add(1, std::memory_order_relaxed)) < count;) work(t);
+    } catch (...) {
+      const std::lock_guard lock(failure_mutex);
+      if (!failure) failure = std::current_exception();
+      next.store(count);
+    }
+  };
+  const size_t n = std::min(count, static_cast<size_t>(std::max(threads, 1)));
+  if (n <= 1) {
+    body();
+  } else {
+    std::vector<std::thread> pool;
+    pool.reserve(n - 1);
+    for (size_t i = 1; i < n; ++i) pool.emplace_back(body);
+    body();
+    for (auto& t : pool) t.join();
+  }
+  if (failure) std::rethrow_exception(failure);
+}
+
+std::vector<std::string> list_maps(const fs::path& root, std::vector<Problem>& problems) {
+  std::vector<std::string> maps;
+  std::error_code ec;
+  const fs::path dir = root / "maps";
+  if (!fs::exists(dir, ec)) return maps;  // maps are optional for reading; the summary shows none
+  fs::directory_iterator it(dir, ec);
+  if (ec) {
+    problems.push_back({"maps", "", "cannot list: " + ec.message()});
+    return maps;
+  }
+  for (const auto& entry : it) {
+    std::error_code fe;
+    if (entry.path().extension() == ".json" && entry.is_regular_file(fe))
+      maps.push_back(entry.path().stem().string());
+  }
+  std::sort(maps.begin(), maps.end());
+  return maps;
+}
+
+void append(std::vector<Problem>& to, std::vector<Problem>&& from) {
+  to.insert(to.end(), std::make_move_iterator(from.begin()), std::make_move_iterator(from.end()));
+}
+
+}  // namespace
+
+Dataset read_dataset(const fs::path& root, const ReadOptions& options) {
+  Dataset ds;
+  ds.root = root.string();
+  const std::string root_str = ds.root.empty() ? std::string(".") : ds.root;
+
+  // 1. The three data_info.json files, on this thread (one parse each; small next to the rest).
+  std::vector<Problem> info_problems;
+  std::vector<size_t> veh_json, inf_json, coop_json;
+  {
+    JsonFileParser jp(root_str);
+    FileChecker vfc(join(kVehicleSide, "data_info.json"), info_problems);
+    read_data_info(jp, vfc, ds.vehicle, veh_json, read_vehicle_record);
+    index_frames(vfc, ds.vehicle, veh_json, ds.vehicle_index);
+
+    FileChecker ifc(join(kInfraSide, "data_info.json"), info_problems);
+    read_data_info(jp, ifc, ds.infra, inf_json, read_infra_record);
+    index_frames(ifc, ds.infra, inf_json, ds.infra_index);
+
+    FileChecker cfc(join(kCoopSide, "data_info.json"), info_problems);
+    read_data_info(jp, cfc, ds.coop, coop_json, read_coop_record);
+    check_coop_pairs(cfc, ds, coop_json);
+  }
+
+  // 2. Every per-frame file on a pool of threads. Each task collects its own problems; they are
+  //    merged in task order so the result does not depend on the thread count or scheduling.
+  const size_t nv = ds.vehicle.size(), ni = ds.infra.size(), nc = ds.coop.size();
+  std::vector<std::vector<Problem>> task_problems(nv + ni + nc);
+  int threads = options.threads;
+  if (threads <= 0) threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  run_pool(task_problems.size(), threads, [&] {
+    // Per thread: one parser and one buffer, reused for every file this thread reads.
+    return [&, parser = std::make_shared<JsonFileParser>(root_str)](size_t t) {
+      FrameLoader loader{options, *parser};
+      if (t < nv)
+        loader.load(ds.vehicle[t], task_problems[t]);
+      else if (t < nv + ni)
+        loader.load(ds.infra[t - nv], task_problems[t]);
+      else
+        loader.load(ds.coop[t - nv - ni], task_problems[t]);
+    };
+  });
+
+  ds.problems = std::move(info_problems);
+  for (auto& tp : task_problems) append(ds.problems, std::move(tp));
+  ds.maps = list_maps(root, ds.problems);
+  return ds;
+}
+
+}  // namespace covlm::spd

@@ -25,6 +25,11 @@ find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
 find_package(SQLite3 REQUIRED)
 find_package(GTest REQUIRED)
 find_package(OpenSSL REQUIRED)
+find_package(CURL REQUIRED)
+# The VLM client tests run a real HTTP server; Debian's cpp-httplib is a compiled library whose
+# pkg-config flags (SSL, zlib, brotli) must match how it was built.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 
 configure_file(cli/version.h.in ${CMAKE_BINARY_DIR}/generated/covlm/version.h @ONLY)
 
@@ -39,7 +44,8 @@ target_include_directories(covlm_core SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
 target_compile_definitions(covlm_core PRIVATE
     COVLM_DEFAULT_TEMPLATES_DIR="${CMAKE_SOURCE_DIR}/templates")
 target_link_libraries(covlm_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
-    simdjson::simdjson OpenSSL::Crypto SQLite::SQLite3 ${OpenCV_LIBS} Threads::Threads)
+    simdjson::simdjson OpenSSL::Crypto SQLite::SQLite3 ${OpenCV_LIBS} Threads::Threads
+    CURL::libcurl)
 
 file(GLOB COVLM_CLI_SOURCES CONFIGURE_DEPENDS cli/*.cpp)
 add_executable(covlm ${COVLM_CLI_SOURCES})
@@ -50,7 +56,8 @@ enable_testing()
 file(GLOB_RECURSE COVLM_TEST_SOURCES CONFIGURE_DEPENDS tests/*.cpp)
 add_executable(covlm_tests ${COVLM_TEST_SOURCES})
 target_compile_options(covlm_tests PRIVATE ${COVLM_WARNINGS})
-target_link_libraries(covlm_tests PRIVATE covlm_core GTest::gtest GTest::gtest_main)
+target_link_libraries(covlm_tests PRIVATE covlm_core GTest::gtest GTest::gtest_main
+    PkgConfig::HTTPLIB)
 target_compile_definitions(covlm_tests PRIVATE
     COVLM_BINARY="$<TARGET_FILE:covlm>" COVLM_SHARED_DIR="${CMAKE_SOURCE_DIR}/../shared"
     COVLM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")

@@ -1,0 +1,464 @@
+#include "builder/vlm/client.h"
+
+#include <curl/curl.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <cstdio>
+#include <deque>
+#include <limits>
+#include <map>
+#include <mutex>
+#include <stdexcept>
+#include <unordered_map>
+
+#include "builder/util/sha256.h"
+#include "builder/vlm/api_key.h"
+#include "builder/vlm/backoff.h"
+#include "builder/vlm/chat_reply.h"
+#include "builder/vlm/curl_transfer.h"
+#include "builder/vlm/endpoints.h"
+
+namespace covlm::vlm {
+namespace {
+
+struct Job {
+  Ticket ticket = 0;
+  Request request;  // until the first attempt builds the body; then its parts are released
+  Sampling sampling;
+  std::string body;
+  std::string body_sha256;
+  bool built = false;
+  int attempts = 0;
+  int bad_responses = 0;
+  std::vector<uint16_t> failures_here;  // per endpoint, filled on the first failure
+  Clock::time_point first_start{};
+};
+
+// How one attempt ended, before deciding between a retry and a result.
+struct Attempt {
+  ResultStatus status = ResultStatus::TransportError;
+  long http_code = 0;
+  std::string error;
+  ChatReply reply;
+  bool retryable = false;
+  double retry_after_s = -1;  // the server's Retry-After, already capped; -1 when none
+  enum class Verdict { Healthy, Failing, None } endpoint = Verdict::None;
+};
+
+ClientConfig validated(ClientConfig c) {
+  auto fail = [](const std::string& why) { throw std::invalid_argument("vlm client: " + why); };
+  if (c.model.empty()) fail("model is empty");
+  if (c.max_in_flight < 1) fail("max_in_flight must be >= 1");
+  if (c.max_in_flight_per_endpoint < 1) fail("max_in_flight_per_endpoint must be >= 1");
+  if (!(c.connect_timeout_s > 0) || !(c.total_timeout_s > 0)) fail("timeouts must be > 0");
+  if (c.max_retries < 0 || c.max_bad_response_retries < 0) fail("retry counts must be >= 0");
+  if (!(c.backoff_base_s >= 0) || !(c.backoff_cap_s >= 0) || !(c.retry_after_cap_s >= 0))
+    fail("backoff base, cap and retry_after_cap must be >= 0");
+  if (c.max_tokens < 1) fail("max_tokens must be >= 1");
+  if (!std::isfinite(c.temperature) || c.temperature < 0) fail("temperature must be >= 0");
+  return c;
+}
+
+long to_ms(double seconds) {
+  return std::max(1L, static_cast<long>(std::llround(seconds * 1000.0)));
+}
+
+double seconds_between(Clock::time_point a, Clock::time_point b) {
+  return std::chrono::duration<double>(b - a).count();
+}
+
+Clock::time_point after(Clock::time_point t, double seconds) {
+  return t + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
+}
+
+std::string format_seconds(double s) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.3f", s);
+  return buf;
+}
+
+void init_curl_once() {
+  static std::once_flag once;
+  std::call_once(once, [] {
+    if (curl_global_init(CURL_GLOBAL_DEFAULT) != CURLE_OK)
+      throw std::runtime_error("vlm client: curl_global_init failed");
+  });
+}
+}  // namespace
+
+const char* to_string(ResultStatus status) {
+  switch (status) {
+    case ResultStatus::Ok:
+      return "ok";
+    case ResultStatus::Truncated:
+      return "truncated";
+    case ResultStatus::HttpError:
+      return "http_error";
+    case ResultStatus::TransportError:
+      return "transport_error";
+    case ResultStatus::BadResponse:
+      return "bad_response";
+  }
+  return "unknown";
+}
+
+struct VlmClient::Impl {
+  ClientConfig config;
+  std::string api_key;
+  EndpointPool pool;
+  JitterRng rng;
+  TransferOptions transfer_options;
+  CURLM* multi = nullptr;
+  curl_slist* headers = nullptr;
+
+  // Filled by submit() from any thread, drained by the polling thread.
+  std::mutex inbox_mutex;
+  std::vector<std::unique_ptr<Job>> inbox;
+  std::atomic<Ticket> next_ticket{0};
+  std::atomic<size_t> pending{0};
+
+  // Polling thread only.
+  std::unordered_map<Ticket, std::unique_ptr<Job>> jobs;
+  std::deque<Ticket> fresh;        // never sent, in submission order
+  std::deque<Ticket> retry_ready;  // backoff over, waiting for an endpoint; served first
+  std::multimap<Clock::time_point, Ticket> delayed;  // in backoff
+  std::unordered_map<CURL*, std::unique_ptr<Transfer>> transfers;
+  int in_flight = 0;
+
+  explicit Impl(ClientConfig c)
+      : config(validated(std::move(c))),
+        api_key(read_api_key(config.api_key_env)),
+        pool(config.base_urls, config.max_in_flight_per_endpoint),
+        rng(config.backoff_seed) {
+    transfer_options.connect_timeout_ms = to_ms(config.connect_timeout_s);
+    transfer_options.total_timeout_ms = to_ms(config.total_timeout_s);
+    transfer_options.use_proxy_from_env = config.use_proxy_from_env;
+    init_curl_once();
+    multi = curl_multi_init();
+    if (multi == nullptr) throw std::runtime_error("vlm client: curl_multi_init failed");
+    // One header list for every attempt (curl copies nothing; it lives as long as we do).
+    headers = curl_slist_append(headers, "Content-Type: application/json");
+    // Large bodies would otherwise wait for a 100-continue many servers never send.
+    headers = curl_slist_append(headers, "Expect:");
+    if (!api_key.empty())
+      headers = curl_slist_append(headers, ("Authorization: Bearer " + api_key).c_str());
+    if (headers == nullptr) throw std::runtime_error("vlm client: curl_slist_append failed");
+  }
+
+  ~Impl() {
+    for (auto& [easy, transfer] : transfers) curl_multi_remove_handle(multi, easy);
+    transfers.clear();
+    if (multi != nullptr) curl_multi_cleanup(multi);
+    curl_slist_free_all(headers);
+  }
+
+  void log(const std::string& line) const {
+    if (config.log) config.log(redact(line, api_key));
+  }
+
+  Ticket submit(Request request) {
+    validate_request(request);
+    auto job = std::make_unique<Job>();
+    job->ticket = next_ticket++;
+    job->sampling.model = config.model;
+    job->sampling.temperature = config.temperature;
+    job->sampling.seed = request.seed.value_or(config.seed);
+    job->sampling.max_tokens = request.max_tokens.value_or(config.max_tokens);
+    job->request = std::move(request);
+    const Ticket ticket = job->ticket;
+    {
+      std::lock_guard<std::mutex> lock(inbox_mutex);
+      inbox.push_back(std::move(job));
+      ++pending;
+    }
+    curl_multi_wakeup(multi);
+    return ticket;
+  }
+
+  void drain_inbox() {
+    std::vector<std::unique_ptr<Job>> arrived;
+    {
+      std::lock_guard<std::mutex> lock(inbox_mutex);
+      arrived.swap(inbox);
+    }
+    for (auto& job : arrived) {
+      fresh.push_back(job->ticket);
+      jobs.emplace(job->ticket, std::move(job));
+    }
+  }
+
+  void promote_due(Clock::time_point now) {
+    while (!delayed.empty() && delayed.begin()->first <= now) {
+      retry_ready.push_back(delayed.begin()->second);
+      delayed.erase(delayed.begin());
+    }
+  }
+
+  // Starts an attempt. Should curl refuse the handle (out of memory), the request gets its
+  // result now rather than vanish from the queues.
+  void start(Job& job, int endpoint, Clock::time_point now, std::vector<Result>& done) {
+    try {
+      if (!job.built) {
+        job.body = build_chat_body(job.sampling, job.request);
+        job.body_sha256 = sha256_hex(job.body);
+        job.request.parts.clear();  // the body holds the only copy the transfers need
+        job.request.parts.shrink_to_fit();
+        job.built = true;
+        job.first_start = now;
+      }
+      auto transfer = std::make_unique<Transfer>();
+      transfer->ticket = job.ticket;
+      transfer->endpoint = endpoint;
+      transfer->start = now;
+      prepare_transfer(*transfer, pool.endpoints()[static_cast<size_t>(endpoint)].url, job.body,
+                       headers, transfer_options);
+      if (curl_multi_add_handle(multi, transfer->easy) != CURLM_OK)
+        throw std::runtime_error("vlm client: curl_multi_add_handle failed");
+      CURL* easy = transfer->easy;
+      transfers.emplace(easy, std::move(transfer));
+    } catch (const std::exception& e) {
+      Result r = result_of(job, now);
+      r.status = ResultStatus::TransportError;
+      r.error = std::string("could not start the request: ") + e.what();
+      deliver(std::move(r), done);
+      return;
+    }
+    ++job.attempts;
+    ++in_flight;
+    pool.started(endpoint);
+  }
+
+  void start_ready(Clock::time_point now, std::vector<Result>& done) {
+    static const std::vector<uint16_t> kNoFailures;
+    for (auto it = retry_ready.begin();
+         it != retry_ready.end() && in_flight < config.max_in_flight;) {
+      Job& job = *jobs.at(*it);
+      const int endpoint = pool.pick(job.failures_here, now);
+      if (endpoint < 0) {
+        ++it;
+        continue;
+      }
+      it = retry_ready.erase(it);
+      start(job, endpoint, now, done);
+    }
+    while (!fresh.empty() && in_flight < config.max_in_flight) {
+      const int endpoint = pool.pick(kNoFailures, now);
+      if (endpoint < 0) break;
+      Job& job = *jobs.at(fresh.front());
+      fresh.pop_front();
+      start(job, endpoint, now, done);
+    }
+  }
+
+  Attempt judge(const Transfer& t, CURLcode code, Job& job) {
+    Attempt a;
+    const std::string& where = pool.endpoints()[static_cast<size_t>(t.endpoint)].display;
+    if (code != CURLE_OK) {
+      a.status = ResultStatus::TransportError;
+      a.error = "no HTTP answer from " + where + ": " + describe_curl_failure(code, t.error.data());
+      a.retryable = is_retryable_curl_code(code);
+      a.endpoint = a.retryable ? Attempt::Verdict::Failing : Attempt::Verdict::None;
+      return a;
+    }
+    a.http_code = http_status_of(t.easy);
+    if (a.http_code >= 200 && a.http_code < 300) {
+      const std::string problem = parse_chat_reply(t.response, a.reply);
+      if (problem.empty()) {
+        a.endpoint = Attempt::Verdict::Healthy;
+        if (a.reply.finish_reason == "length") {
+          a.status = ResultStatus::Truncated;
+          a.error = "finish_reason \"length\": the reply hit max_tokens (" +
+                    std::to_string(job.sampling.max_tokens) + ") and is incomplete";
+        } else {
+          a.status = ResultStatus::Ok;
+        }
+        return a;
+      }
+      a.status = ResultStatus::BadResponse;
+      a.error = "HTTP " + std::to_string(a.http_code) + " from " + where + ": " + problem;
+      a.retryable = job.bad_responses < config.max_bad_response_retries;
+      ++job.bad_responses;
+      return a;
+    }
+    a.status = ResultStatus::HttpError;
+    a.error = "HTTP " + std::to_string(a.http_code) + " from " + where + ": " +
+              parse_error_message(t.response);
+    a.retryable = is_retryable_http_status(a.http_code);
+    a.endpoint = a.retryable ? Attempt::Verdict::Failing : Attempt::Verdict::Healthy;
+    if (a.retryable) {
+      const double server_wait = retry_after_s_of(t.easy);
+      if (server_wait >= 0) a.retry_after_s = std::min(server_wait, config.retry_after_cap_s);
+    }
+    return a;
+  }
+
+  void finish_attempt(std::unique_ptr<Transfer> t, CURLcode code, std::vector<Result>& done) {
+    const Clock::time_point now = Clock::now();
+    Job& job = *jobs.at(t->ticket);
+    const int e = t->endpoint;
+    Attempt a = judge(*t, code, job);
+    --in_flight;
+    switch (a.endpoint) {
+      case Attempt::Verdict::Healthy:
+        pool.succeeded(e);
+        break;
+      case Attempt::Verdict::None:
+        pool.finished_without_verdict(e);
+        break;
+      case Attempt::Verdict::Failing: {
+        const double cooldown =
+            a.retry_after_s >= 0
+                ? a.retry_after_s
+                : full_jitter_delay_s(pool.consecutive_failures(e) + 1, config.backoff_base_s,
+                                      config.backoff_cap_s, rng);
+        pool.failed(e, now, cooldown);
+        break;
+      }
+    }
+    const std::string& where = pool.endpoints()[static_cast<size_t>(e)].display;
+    if (a.retryable && job.attempts <= config.max_retries) {
+      const double wait =
+          a.retry_after_s >= 0
+              ? a.retry_after_s
+              : full_jitter_delay_s(job.attempts, config.backoff_base_s, config.backoff_cap_s, rng);
+      if (job.failures_here.empty()) job.failures_here.assign(pool.endpoints().size(), 0);
+      uint16_t& fails = job.failures_here[static_cast<size_t>(e)];
+      if (fails < std::numeric_limits<uint16_t>::max()) ++fails;
+      log("vlm: " + job.request.caller_id + ": attempt " + std::to_string(job.attempts) + "/" +
+          std::to_string(config.max_retries + 1) + " failed: " + a.error + "; retrying in " +
+          format_seconds(wait) + " s");
+      delayed.emplace(after(now, wait), job.ticket);
+      return;
+    }
+    Result r = result_of(job, now);
+    r.status = a.status;
+    r.http_code = a.http_code;
+    r.content = std::move(a.reply.content);
+    r.finish_reason = std::move(a.reply.finish_reason);
+    r.server_model = std::move(a.reply.model);
+    r.reasoning_content = std::move(a.reply.reasoning_content);
+    r.prompt_tokens = a.reply.prompt_tokens;
+    r.completion_tokens = a.reply.completion_tokens;
+    r.endpoint = where;
+    r.last_attempt_s = seconds_between(t->start, now);
+    r.raw_body = std::move(t->response);
+    r.error = a.error;
+    if (r.status != ResultStatus::Ok && r.status != ResultStatus::Truncated && r.attempts > 1)
+      r.error += " (after " + std::to_string(r.attempts) + " attempts)";
+    deliver(std::move(r), done);
+  }
+
+  Result result_of(const Job& job, Clock::time_point now) const {
+    Result r;
+    r.ticket = job.ticket;
+    r.caller_id = job.request.caller_id;
+    r.attempts = job.attempts;
+    r.elapsed_s = job.built ? seconds_between(job.first_start, now) : 0.0;
+    r.sampling = job.sampling;
+    r.body_sha256 = job.body_sha256;
+    return r;
+  }
+
+  void deliver(Result r, std::vector<Result>& done) {
+    if (!api_key.empty()) {
+      for (std::string* s : {&r.caller_id, &r.content, &r.finish_reason, &r.server_model,
+                             &r.reasoning_content, &r.endpoint, &r.raw_body, &r.error})
+        *s = redact(std::move(*s), api_key);
+    }
+    if (r.status != ResultStatus::Ok)
+      log("vlm: " + r.caller_id + ": " + to_string(r.status) + ": " + r.error);
+    jobs.erase(r.ticket);
+    --pending;
+    done.push_back(std::move(r));
+  }
+
+  void collect(std::vector<Result>& done) {
+    int queued = 0;
+    while (CURLMsg* msg = curl_multi_info_read(multi, &queued)) {
+      if (msg->msg != CURLMSG_DONE) continue;
+      // The message dies with remove_handle: copy what we need first.
+      CURL* easy = msg->easy_handle;
+      const CURLcode code = msg->data.result;
+      auto node = transfers.extract(easy);
+      curl_multi_remove_handle(multi, easy);
+      if (node.empty()) continue;
+      finish_attempt(std::move(node.mapped()), code, done);
+    }
+  }
+
+  void step(std::vector<Result>& done) {
+    int running = 0;
+    curl_multi_perform(multi, &running);
+    collect(done);
+    const Clock::time_point now = Clock::now();
+    promote_due(now);
+    const int before = in_flight;
+    start_ready(now, done);
+    if (in_flight != before) {
+      curl_multi_perform(multi, &running);
+      collect(done);
+    }
+  }
+
+  // How long poll() may sleep: until the next backoff ends or, with requests waiting for an
+  // endpoint, until the next cool-down ends; socket activity and submit() wake it earlier.
+  int wait_ms(int max_wait_ms) const {
+    const Clock::time_point now = Clock::now();
+    Clock::duration wait = std::chrono::milliseconds(std::max(0, max_wait_ms));
+    if (!delayed.empty()) wait = std::min(wait, delayed.begin()->first - now);
+    if (!fresh.empty() || !retry_ready.empty())
+      if (auto end = pool.next_cooldown_end(now)) wait = std::min(wait, *end - now);
+    const auto ms = std::chrono::ceil<std::chrono::milliseconds>(wait).count();
+    return static_cast<int>(std::max<int64_t>(0, ms));
+  }
+
+  std::vector<Result> poll(int max_wait_ms) {
+    std::vector<Result> done;
+    drain_inbox();
+    step(done);
+    if (done.empty() && pending > 0) {
+      const int wait = wait_ms(max_wait_ms);
+      if (wait > 0) curl_multi_poll(multi, nullptr, 0, wait, nullptr);
+      drain_inbox();
+      step(done);
+    }
+    return done;
+  }
+};
+
+VlmClient::VlmClient(ClientConfig config) : impl_(std::make_unique<Impl>(std::move(config))) {}
+VlmClient::~VlmClient() = default;
+
+Ticket VlmClient::submit(Request request) { return impl_->submit(std::move(request)); }
+
+std::vector<Result> VlmClient::poll(int max_wait_ms) { return impl_->poll(max_wait_ms); }
+
+void VlmClient::run_until_done(const std::function<void(Result&&)>& on_result) {
+  while (pending() > 0)
+    for (Result& r : poll(250)) on_result(std::move(r));
+}
+
+std::vector<Result> VlmClient::run_all(std::vector<Request> requests) {
+  if (pending() != 0)
+    throw std::logic_error("vlm client: run_all needs an idle client (requests are pending)");
+  std::unordered_map<Ticket, size_t> slot;
+  for (size_t i = 0; i < requests.size(); ++i) slot.emplace(submit(std::move(requests[i])), i);
+  std::vector<Result> results(requests.size());
+  run_until_done([&](Result&& r) { results[slot.at(r.ticket)] = std::move(r); });
+  return results;
+}
+
+size_t VlmClient::pending() const { return impl_->pending; }
+
+std::vector<EndpointStats> VlmClient::endpoint_stats() const {
+  std::vector<EndpointStats> out;
+  for (const auto& e : impl_->pool.endpoints())
+    out.push_back({e.display, e.attempts, e.failures, e.in_flight});
+  return out;
+}
+
+const ClientConfig& VlmClient::config() const { return impl_->config; }
+
+}  // namespace covlm::vlm

@@ -1,0 +1,79 @@
+// An asynchronous client for an OpenAI-compatible chat-completions server (vLLM serving
+// Qwen3-VL; docs/vlm-client.md). Requests are queued with submit() and run on libcurl's multi
+// interface from the caller's thread (poll / run_until_done), at most max_in_flight at a time,
+// spread over several endpoints. Each request's Result is delivered exactly once; a request is
+// sent again only as a retry after a failed attempt.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "builder/vlm/chat_request.h"
+#include "builder/vlm/result.h"
+
+namespace covlm::vlm {
+
+struct ClientConfig {
+  std::vector<std::string> base_urls{"http://127.0.0.1:8000"};  // {base}/v1/chat/completions
+  std::string model;                                            // served model name
+  std::string api_key_env;  // NAME of the variable holding the key; "" = no Authorization
+  int max_in_flight = 8;    // requests in flight, all endpoints together
+  int max_in_flight_per_endpoint = 8;
+  double connect_timeout_s = 10;
+  double total_timeout_s = 600;      // one attempt, connect to last byte
+  int max_retries = 5;               // retries after the first attempt, for any retryable failure
+  int max_bad_response_retries = 2;  // of those, how many may follow an unusable 200
+  double backoff_base_s = 1.0;
+  double backoff_cap_s = 60.0;
+  double retry_after_cap_s = 120.0;               // a server's Retry-After is obeyed up to this
+  uint64_t backoff_seed = 0x636f766c6d2d766cULL;  // the jitter RNG's seed
+  int max_tokens = 2048;
+  int64_t seed = 0;
+  double temperature = 0.0;
+  bool use_proxy_from_env = false;  // false: http_proxy & co. are ignored; the URL is the peer
+  // One line per failed attempt and per failed request (never the key); unset = silent.
+  std::function<void(const std::string&)> log;
+};
+
+struct EndpointStats {
+  std::string endpoint;  // without credentials
+  int64_t attempts = 0;
+  int64_t failures = 0;  // retryable failures
+  int in_flight = 0;
+};
+
+class VlmClient {
+ public:
+  // Validates the configuration and reads the key (std::invalid_argument / std::runtime_error).
+  explicit VlmClient(ClientConfig config);
+  ~VlmClient();  // abandons requests still pending; their results are never delivered
+  VlmClient(const VlmClient&) = delete;
+  VlmClient& operator=(const VlmClient&) = delete;
+
+  // Queues a request (validated here: std::invalid_argument). Safe from any thread; wakes a
+  // poll() in progress. The body is built when the request is first sent.
+  Ticket submit(Request request);
+
+  // One turn of the event loop: starts what the caps allow, moves transfers, and returns the
+  // results finished in this turn, waiting at most max_wait_ms for something to happen.
+  // One thread at a time may call poll / run_until_done / run_all.
+  std::vector<Result> poll(int max_wait_ms);
+  // Polls until every submitted request has been delivered to on_result (including requests
+  // submitted by on_result itself).
+  void run_until_done(const std::function<void(Result&&)>& on_result);
+  // Submits all and returns their results in the same order. Requires nothing else pending.
+  std::vector<Result> run_all(std::vector<Request> requests);
+
+  size_t pending() const;                             // submitted and not yet delivered
+  std::vector<EndpointStats> endpoint_stats() const;  // from the polling thread
+  const ClientConfig& config() const;
+
+ private:
+  struct Impl;
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace covlm::vlm

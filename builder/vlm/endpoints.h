@@ -1,0 +1,64 @@
+// Which server an attempt goes to. Several endpoints serve at once; each attempt goes to the one
+// with the fewest requests in flight (ties: list order), with two guards that keep a dead or
+// overloaded endpoint from eating requests:
+//  - cool-down: a retryable failure (transport error, 429/5xx) puts the endpoint out of use for
+//    a backoff delay that grows with its consecutive failures; afterwards it is on probation
+//    (one request in flight) until something succeeds there.
+//  - spread: a retry prefers the endpoints that have failed this request least often, and waits
+//    for one of them rather than returning to an endpoint that already failed it.
+#pragma once
+
+#include <chrono>
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <vector>
+
+namespace covlm::vlm {
+
+using Clock = std::chrono::steady_clock;
+
+struct Endpoint {
+  std::string base_url;  // as configured
+  std::string url;       // the chat-completions URL requests are POSTed to
+  std::string display;   // base_url without user:password@, for logs and results
+  int in_flight = 0;
+  int consecutive_failures = 0;
+  Clock::time_point cooldown_until{};
+  int64_t attempts = 0;  // attempts started here
+  int64_t failures = 0;  // retryable failures here
+};
+
+// "{base}/v1/chat/completions"; a base already ending in /v1 gets "/chat/completions".
+// Throws std::invalid_argument unless the base starts with http:// or https://.
+std::string chat_completions_url(const std::string& base_url);
+std::string without_credentials(const std::string& url);
+
+class EndpointPool {
+ public:
+  EndpointPool(const std::vector<std::string>& base_urls, int max_in_flight_each);
+
+  // The endpoint for the next attempt of a request that has failed `failures_here[i]` times at
+  // endpoint i (empty: never failed), or -1 when it should wait.
+  int pick(const std::vector<uint16_t>& failures_here, Clock::time_point now) const;
+  // The earliest end of a cool-down after `now`, if any endpoint is cooling down.
+  std::optional<Clock::time_point> next_cooldown_end(Clock::time_point now) const;
+
+  void started(int i);
+  void succeeded(int i);  // the server answered (even with a non-retryable error)
+  void failed(int i, Clock::time_point now, double cooldown_s);  // a retryable failure
+  void finished_without_verdict(int i);  // e.g. an unusable 200: neither healthy nor failing
+
+  const std::vector<Endpoint>& endpoints() const { return endpoints_; }
+  int consecutive_failures(int i) const {
+    return endpoints_[static_cast<size_t>(i)].consecutive_failures;
+  }
+
+ private:
+  int capacity(const Endpoint& e, Clock::time_point now) const;
+
+  std::vector<Endpoint> endpoints_;
+  int max_in_flight_each_;
+};
+
+}  // namespace covlm::vlm

@@ -1,0 +1,70 @@
+#include "builder/vlm/image_cache.h"
+
+#include <stdexcept>
+
+#include "builder/util/sha256.h"
+
+namespace covlm::vlm {
+
+template <typename Encode>
+ImageCache::Image ImageCache::get_or_encode(const Key& key, Encode&& encode) {
+  std::shared_future<Image> existing;
+  std::promise<Image> promise;
+  {
+    std::lock_guard<std::mutex> lock(mutex_);
+    if (auto it = entries_.find(key); it != entries_.end()) {
+      existing = it->second;
+    } else {
+      entries_.emplace(key, promise.get_future().share());
+      ++encodes_;
+    }
+  }
+  // Waited for outside the lock: another thread may still be encoding this very image.
+  if (existing.valid()) return existing.get();
+  try {
+    Image image = std::make_shared<const EncodedImage>(encode());
+    promise.set_value(image);
+    return image;
+  } catch (...) {
+    // Waiters see the error; later callers try again rather than inherit it.
+    promise.set_exception(std::current_exception());
+    std::lock_guard<std::mutex> lock(mutex_);
+    entries_.erase(key);
+    throw;
+  }
+}
+
+ImageCache::Image ImageCache::get_file(const std::filesystem::path& path, int64_t pixel_budget) {
+  const std::string bytes = read_file_bytes(path);
+  return get_or_encode({sha256_hex(bytes), pixel_budget}, [&] {
+    try {
+      EncodedImage image = encode_image_bytes(bytes, pixel_budget);
+      image.source_kind = "file";
+      return image;
+    } catch (const std::runtime_error& e) {
+      throw std::runtime_error(path.string() + ": " + e.what());
+    }
+  });
+}
+
+ImageCache::Image ImageCache::get_bytes(std::string_view bytes, int64_t pixel_budget) {
+  return get_or_encode({sha256_hex(bytes), pixel_budget},
+                       [&] { return encode_image_bytes(bytes, pixel_budget); });
+}
+
+ImageCache::Image ImageCache::get_blank(int width, int height) {
+  return get_or_encode({"blank:" + std::to_string(width) + "x" + std::to_string(height), 0},
+                       [&] { return encode_blank_image(width, height); });
+}
+
+size_t ImageCache::encode_count() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return encodes_;
+}
+
+size_t ImageCache::size() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return entries_.size();
+}
+
+}  // namespace covlm::vlm

@@ -1,0 +1,43 @@
+// Encoded images shared by every request that shows them: each (source content, budget) pair is
+// decoded, resized and encoded once per run, however many requests (L2, L3, L4, controls) use
+// it, and however many threads ask at once.
+#pragma once
+
+#include <cstdint>
+#include <filesystem>
+#include <future>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <string>
+#include <string_view>
+#include <utility>
+
+#include "builder/vlm/image_encoding.h"
+
+namespace covlm::vlm {
+
+class ImageCache {
+ public:
+  using Image = std::shared_ptr<const EncodedImage>;
+
+  // Keyed by the SHA-256 of the file's bytes (read and hashed on every call, so a changed file
+  // is never served stale), not by its path. Errors propagate and are not cached.
+  Image get_file(const std::filesystem::path& path, int64_t pixel_budget);
+  Image get_bytes(std::string_view bytes, int64_t pixel_budget);
+  Image get_blank(int width, int height);
+
+  size_t encode_count() const;  // encodings performed (a cache hit does not count)
+  size_t size() const;          // entries held
+
+ private:
+  using Key = std::pair<std::string, int64_t>;  // source sha256 (or "blank:WxH"), budget
+  template <typename Encode>
+  Image get_or_encode(const Key& key, Encode&& encode);
+
+  mutable std::mutex mutex_;
+  std::map<Key, std::shared_future<Image>> entries_;
+  size_t encodes_ = 0;
+};
+
+}  // namespace covlm::vlm

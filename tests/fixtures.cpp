@@ -1,0 +1,56 @@
+#include "tests/fixtures.h"
+
+#include <unistd.h>
+
+#include <cstdlib>
+#include <map>
+#include <mutex>
+
+#include "builder/synth/tree.h"
+
+namespace covlm::testing {
+namespace fs = std::filesystem;
+
+namespace {
+
+struct Root {
+  fs::path path;
+  Root() {
+    path = fs::temp_directory_path() / ("covlm-tests-" + std::to_string(::getpid()));
+    fs::remove_all(path);
+    fs::create_directories(path);
+  }
+  ~Root() {
+    std::error_code ec;
+    if (!std::getenv("COVLM_KEEP_TEST_DATA")) fs::remove_all(path, ec);
+  }
+};
+
+Root& root() {
+  static Root r;
+  return r;
+}
+
+}  // namespace
+
+fs::path temp_dir(const std::string& name) {
+  const fs::path p = root().path / name;
+  fs::remove_all(p);
+  fs::create_directories(p);
+  return p;
+}
+
+fs::path generated_tree(const std::string& key, const synth::SynthOptions& options) {
+  static std::mutex m;
+  static std::map<std::string, fs::path> made;
+  std::lock_guard<std::mutex> lock(m);
+  if (auto it = made.find(key); it != made.end()) return it->second;
+  const fs::path out = root().path / ("tree-" + key);
+  synth::SynthOptions o = options;
+  o.force = true;
+  synth::generate_tree(o, out);
+  made[key] = out;
+  return out;
+}
+
+}  // namespace covlm::testing

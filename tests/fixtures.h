@@ -1,0 +1,18 @@
+// Shared test fixtures: generated trees (from the synthetic generator with a fixed seed) in a
+// per-process temporary folder, built once per distinct option set and reused by every test.
+#pragma once
+
+#include <filesystem>
+#include <string>
+
+#include "builder/synth/options.h"
+
+namespace covlm::testing {
+
+// A fresh, empty temporary folder removed at process exit.
+std::filesystem::path temp_dir(const std::string& name);
+
+// OUT folder holding V2X-Seq-SPD/ and ground-truth/, generated once per `key`.
+std::filesystem::path generated_tree(const std::string& key, const synth::SynthOptions& options);
+
+}  // namespace covlm::testing

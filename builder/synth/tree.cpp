@@ -2,11 +2,7 @@
 
 #include <unistd.h>
 
-#include <atomic>
-#include <exception>
-#include <mutex>
 #include <stdexcept>
-#include <thread>
 #include <vector>
 
 #include <opencv2/imgcodecs.hpp>
@@ -17,40 +13,12 @@
 #include "builder/synth/map_json.h"
 #include "builder/synth/pcd.h"
 #include "builder/synth/render.h"
+#include "builder/util/parallel.h"
 
 namespace covlm::synth {
 namespace fs = std::filesystem;
 
 namespace {
-
-// Runs f(0..n-1) on `threads` workers; each index writes its own file, so the output does not
-// depend on the schedule. The first exception is rethrown after all workers stop.
-template <typename F>
-void parallel_for(size_t n, int threads, F&& f) {
-  const size_t workers = std::max<size_t>(1, std::min<size_t>(static_cast<size_t>(threads), n));
-  std::atomic<size_t> next{0};
-  std::atomic<bool> failed{false};
-  std::exception_ptr error;
-  std::mutex error_mutex;
-  const auto work = [&] {
-    while (!failed) {
-      const size_t i = next++;
-      if (i >= n) break;
-      try {
-        f(i);
-      } catch (...) {
-        std::lock_guard<std::mutex> lock(error_mutex);
-        if (!error) error = std::current_exception();
-        failed = true;
-      }
-    }
-  };
-  std::vector<std::thread> pool;
-  for (size_t w = 1; w < workers; ++w) pool.emplace_back(work);
-  work();
-  for (auto& t : pool) t.join();
-  if (error) std::rethrow_exception(error);
-}
 
 void write_bytes(const fs::path& p, const std::vector<uchar>& bytes) {
   spd::write_text_file(p, std::string(bytes.begin(), bytes.end()));
@@ -82,9 +50,9 @@ TreeSummary generate_tree(const SynthOptions& o, const fs::path& out_arg) {
     for (const auto& layout : g.maps) spd::write_text_file(spd_root / "maps" / (layout.name + ".json"), map_json(layout));
     for (const char* side : {"vehicle-side", "infrastructure-side"}) fs::create_directories(spd_root / side / "image");
 
-    const int threads = o.threads > 0 ? o.threads : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
     const size_t n_render = g.renders.size();
-    parallel_for(n_render + g.clouds.size(), threads, [&](size_t i) {
+    // Each index writes its own file, so the output does not depend on the schedule.
+    covlm::parallel_for(n_render + g.clouds.size(), o.threads, [&](size_t i) {
       if (i < n_render) {
         const RenderJob& job = g.renders[i];
         const cv::Mat img = render_view(job.layout, job.objects, job.camera, job.signal_phase);

@@ -98,6 +98,25 @@ CREATE TABLE IF NOT EXISTS eval_bundles(
   PRIMARY KEY(sample_id, condition));
 )sql";
 
+// Version 2: the drafting request cache (db/request_cache.h).
+constexpr const char* kSchemaV2 = R"sql(
+CREATE TABLE IF NOT EXISTS request_cache(
+  request_key TEXT PRIMARY KEY,
+  model TEXT NOT NULL,
+  server_model TEXT NOT NULL,
+  params TEXT NOT NULL,
+  prompt_sha256 TEXT NOT NULL,
+  image_hashes TEXT NOT NULL,
+  status TEXT NOT NULL,
+  http_code INTEGER NOT NULL,
+  content TEXT NOT NULL,
+  raw_response TEXT NOT NULL,
+  attempts INTEGER NOT NULL,
+  elapsed_s REAL NOT NULL,
+  prompt_tokens INTEGER NOT NULL,
+  completion_tokens INTEGER NOT NULL);
+)sql";
+
 json to_json_or_null(const std::string& s) { return s.empty() ? json() : json::parse(s); }
 
 }  // namespace
@@ -114,7 +133,8 @@ void WorkDb::migrate() {
                       " is newer than this toolkit's " + std::to_string(kSchemaVersion));
   if (v == kSchemaVersion) return;
   Transaction tx(conn_);
-  conn_.exec(kSchemaV1);
+  if (v < 1) conn_.exec(kSchemaV1);
+  if (v < 2) conn_.exec(kSchemaV2);
   conn_.set_user_version(kSchemaVersion);
   tx.commit();
 }

@@ -41,10 +41,10 @@ void append_raw(std::string& buf, const T& v) {
 
 // A digest of everything a sequence's rule layers read, so a changed tree is rebuilt.
 std::string sequence_content_digest(const spd::Dataset& ds, const std::vector<const spd::CoopPair*>& pairs,
-                                    const std::string& sequence_id) {
+                                    const std::vector<const spd::VehicleFrame*>& vehicle) {
   std::string buf;
-  for (const auto& f : ds.vehicle) {
-    if (f.sequence_id != sequence_id) continue;
+  for (const spd::VehicleFrame* fp : vehicle) {
+    const spd::VehicleFrame& f = *fp;
     buf += f.frame_id;
     append_raw(buf, f.pointcloud_timestamp);
     const geom::Rigid3 T = spd::vehicle_lidar_to_world(f.calib);
@@ -81,7 +81,9 @@ std::string sequence_content_digest(const spd::Dataset& ds, const std::vector<co
 
 struct Sequence {
   std::string id, split;
-  std::vector<const spd::CoopPair*> pairs;  // sorted by vehicle frame id
+  std::vector<const spd::CoopPair*> pairs;         // sorted by vehicle frame id
+  std::vector<const spd::VehicleFrame*> vehicle;   // data_info order
+  EgoTrack ego;                                    // every vehicle frame's pose, by time
   std::string content_digest;
 };
 
@@ -94,7 +96,7 @@ std::vector<FrameRecord> key_frames_of(const spd::Dataset& ds, const Sequence& s
   std::vector<std::string> ids;
   for (const auto* p : seq.pairs)
     if (ds.find_vehicle(p->vehicle_frame)) ids.push_back(p->vehicle_frame);
-  const EgoTrack ego = build_ego_track(ds, seq.id);
+  const EgoTrack& ego = seq.ego;
   std::vector<FrameRecord> out;
   for (const auto& id : select_key_frames(ids, rules.keyframe_window)) {
     const spd::CoopPair* pair = ds.find_coop(id);
@@ -166,8 +168,15 @@ BuildReport run_build(const BuildOptions& o) {
     std::sort(s.pairs.begin(), s.pairs.end(), [](auto* a, auto* b) { return a->vehicle_frame < b->vehicle_frame; });
     seqs.push_back(std::move(s));
   }
+  {
+    std::map<std::string, size_t> index;
+    for (size_t i = 0; i < seqs.size(); ++i) index[seqs[i].id] = i;
+    for (const auto& f : ds.vehicle)
+      if (auto it = index.find(f.sequence_id); it != index.end()) seqs[it->second].vehicle.push_back(&f);
+  }
   parallel_for(seqs.size(), o.threads, [&](size_t i) {
-    seqs[i].content_digest = sequence_content_digest(ds, seqs[i].pairs, seqs[i].id);
+    seqs[i].ego = build_ego_track(seqs[i].vehicle);
+    seqs[i].content_digest = sequence_content_digest(ds, seqs[i].pairs, seqs[i].vehicle);
   });
 
   db::WorkDb wdb(o.work_db);
@@ -235,17 +244,15 @@ BuildReport run_build(const BuildOptions& o) {
         frames[k] = key_frames_of(ds, s, rules);
       } else if (stage == "evidence") {
         const SequenceTracks tracks = build_tracks(ds, s.pairs);
-        const EgoTrack ego = build_ego_track(ds, s.id);
         for (const auto& f : frames[k])
           if (const spd::CoopPair* pair = ds.find_coop(f.vehicle_frame))
-            objects[k].push_back(build_frame_evidence(ds, *pair, tracks, ego, rules));
+            objects[k].push_back(build_frame_evidence(ds, *pair, tracks, s.ego, rules));
           else
             objects[k].emplace_back();
       } else if (stage == "planning") {
-        const EgoTrack ego = build_ego_track(ds, s.id);
         for (const auto& f : frames[k]) {
-          const EgoPose* key = pose_at_time(ego, f.vehicle_timestamp_us);
-          plans[k].push_back(key ? plan_at(ego, *key, rules.planning) : PlanningTarget{});
+          const EgoPose* key = pose_at_time(s.ego, f.vehicle_timestamp_us);
+          plans[k].push_back(key ? plan_at(s.ego, *key, rules.planning) : PlanningTarget{});
         }
       } else {
         for (size_t i = 0; i < frames[k].size(); ++i)

@@ -189,29 +189,10 @@ int WorkDb::stage_sequences_done(const std::string& stage) {
   return s.integer(0);
 }
 
-void WorkDb::delete_stage_rows(const std::string& stage, const std::string& sequence_id) {
-  const char* table = stage == "keyframes" ? "frames"
-                      : stage == "evidence" ? "objects"
-                      : stage == "planning" ? "plans"
-                                            : nullptr;
-  if (stage == "cdqa") {
-    for (const char* t : {"catalog", "cdqa_items", "eval_bundles"}) {
-      Statement s(conn_, std::string("DELETE FROM ") + t +
-                             " WHERE sample_id IN (SELECT sample_id FROM frames WHERE sequence_id = ?)");
-      s.bind(1, sequence_id).run();
-    }
-    return;
-  }
-  if (!table) throw SqliteError("unknown stage '" + stage + "'");
-  const std::string where = std::string(table) == "frames"
-                                ? " WHERE sequence_id = ?"
-                                : " WHERE sample_id IN (SELECT sample_id FROM frames WHERE sequence_id = ?)";
-  Statement s(conn_, std::string("DELETE FROM ") + table + where);
-  s.bind(1, sequence_id).run();
-}
-
 void WorkDb::replace_frames(const std::string& sequence_id, const std::vector<FrameRecord>& frames) {
-  delete_stage_rows("keyframes", sequence_id);
+  // ON DELETE CASCADE removes the frames' rows in every later layer too.
+  Statement del(conn_, "DELETE FROM frames WHERE sequence_id = ?");
+  del.bind(1, sequence_id).run();
   Statement s(conn_, "INSERT INTO frames(sample_id, split, sequence_id, vehicle_frame, infra_frame, "
                      "roadside_present, vehicle_ts, infra_ts, ego_image, infra_image, complete_horizon) "
                      "VALUES(?,?,?,?,?,?,?,?,?,?,?)");

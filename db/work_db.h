@@ -40,7 +40,7 @@ class WorkDb {
   void clear_later_stages(const std::string& stage, const std::string& sequence_id);
   int stage_sequences_done(const std::string& stage);
 
-  // keyframes
+  // keyframes (replacing a sequence's frames deletes its rows in every later layer)
   void replace_frames(const std::string& sequence_id, const std::vector<FrameRecord>& frames);
   std::vector<FrameRecord> frames(const std::string& sequence_id = "");
   std::vector<std::string> sequences();
@@ -59,9 +59,6 @@ class WorkDb {
   std::vector<CatalogEntry> catalog(const std::string& sample_id);
   std::vector<CdqaItem> cdqa_items(const std::string& sample_id);
   std::vector<std::pair<std::string, nlohmann::json>> bundles(const std::string& sample_id);
-
-  // Deletes a sequence's rows of one stage (and, through the cascade, nothing else).
-  void delete_stage_rows(const std::string& stage, const std::string& sequence_id);
 
  private:
   void migrate();

@@ -33,9 +33,15 @@ std::vector<std::string> clauses(const std::string& text) {
   return out;
 }
 
-bool has_word(const std::string& lowered, const std::string& word) {
-  const std::regex re("(^|[^a-z])" + word + "([^a-z]|$)");
-  return std::regex_search(lowered, re);
+// `word` (which may hold spaces) occurs in `text` with no letter right before or after it.
+// Hand-written rather than a std::regex per call: the checks run over every clause of every draft.
+bool has_word(const std::string& text, const std::string& word) {
+  auto is_letter = [](char c) { return std::isalpha(static_cast<unsigned char>(c)) != 0; };
+  for (size_t pos = text.find(word); pos != std::string::npos; pos = text.find(word, pos + 1)) {
+    const size_t end = pos + word.size();
+    if ((pos == 0 || !is_letter(text[pos - 1])) && (end == text.size() || !is_letter(text[end]))) return true;
+  }
+  return false;
 }
 
 std::string snippet(const std::string& s) { return s.size() > 120 ? s.substr(0, 117) + "..." : s; }
@@ -89,7 +95,9 @@ std::vector<Failure> check_direction(const DraftText& d, const ObjectTable& obje
       const std::string bin = obj->second.position_bin;
       const std::string lc = lower(clause);
       // "left turn", "turning right" describe motion, not position.
-      const std::string cleaned = std::regex_replace(lc, std::regex("(turn(ing|s|ed)?|lane change) (to the )?(left|right)|(left|right)[- ]turn(ing|s)?"), " ");
+      static const std::regex kTurning(
+          "(turn(ing|s|ed)?|lane change) (to the )?(left|right)|(left|right)[- ]turn(ing|s)?");
+      const std::string cleaned = std::regex_replace(lc, kTurning, " ");
       for (const auto& [word, part] : kWords) {
         if (!has_word(cleaned, word)) continue;
         const bool ok = bin.find(part) != std::string::npos;
@@ -140,8 +148,7 @@ std::vector<Failure> check_future_exclusion(const DraftText& d, const Rules& rul
     for (const auto& phrase : rules.l4.forbidden_phrases) {
       // Short all-caps tokens such as GT are matched as words, case-sensitively.
       const bool acronym = phrase.size() <= 3 && std::all_of(phrase.begin(), phrase.end(), [](char c) { return std::isupper(static_cast<unsigned char>(c)); });
-      const bool hit = acronym ? std::regex_search(text, std::regex("(^|[^A-Za-z])" + phrase + "([^A-Za-z]|$)"))
-                               : lc.find(lower(phrase)) != std::string::npos;
+      const bool hit = acronym ? has_word(text, phrase) : lc.find(lower(phrase)) != std::string::npos;
       if (hit) out.push_back({Check::FutureExclusion, field + ": mentions \"" + phrase + "\""});
     }
     if (std::regex_search(text, coords))

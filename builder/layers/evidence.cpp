@@ -81,11 +81,10 @@ SequenceTracks build_tracks(const spd::Dataset& ds, const std::vector<const spd:
   return out;
 }
 
-EgoTrack build_ego_track(const spd::Dataset& ds, const std::string& sequence_id) {
+EgoTrack build_ego_track(const std::vector<const spd::VehicleFrame*>& frames) {
   EgoTrack track;
-  for (const auto& f : ds.vehicle)
-    if (f.sequence_id == sequence_id)
-      track.push_back({f.pointcloud_timestamp, spd::vehicle_lidar_to_world(f.calib)});
+  for (const spd::VehicleFrame* f : frames)
+    track.push_back({f->pointcloud_timestamp, spd::vehicle_lidar_to_world(f->calib)});
   std::sort(track.begin(), track.end(), [](const EgoPose& a, const EgoPose& b) { return a.t_us < b.t_us; });
   // Duplicate timestamps would make interpolation divide by zero; keep the first.
   track.erase(std::unique(track.begin(), track.end(),

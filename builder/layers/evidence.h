@@ -29,8 +29,8 @@ struct SequenceTracks {
 // `pairs`: one sequence's cooperative pairs (any order).
 SequenceTracks build_tracks(const spd::Dataset& ds, const std::vector<const spd::CoopPair*>& pairs);
 
-// The poses of a sequence's vehicle frames, sorted by point-cloud time.
-EgoTrack build_ego_track(const spd::Dataset& ds, const std::string& sequence_id);
+// The poses of one sequence's vehicle frames, sorted by point-cloud time.
+EgoTrack build_ego_track(const std::vector<const spd::VehicleFrame*>& frames);
 
 struct SourceMatch {
   SourceView view = SourceView::Unmatched;

@@ -53,7 +53,7 @@ target_compile_options(covlm PRIVATE ${COVLM_WARNINGS})
 target_link_libraries(covlm PRIVATE covlm_core CLI11::CLI11)
 
 enable_testing()
-file(GLOB_RECURSE COVLM_TEST_SOURCES CONFIGURE_DEPENDS tests/*.cpp)
+file(GLOB COVLM_TEST_SOURCES CONFIGURE_DEPENDS tests/*.cpp)
 add_executable(covlm_tests ${COVLM_TEST_SOURCES})
 target_compile_options(covlm_tests PRIVATE ${COVLM_WARNINGS})
 target_link_libraries(covlm_tests PRIVATE covlm_core GTest::gtest GTest::gtest_main
@@ -70,5 +70,6 @@ foreach(src ${COVLM_BENCH_SOURCES})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})
   target_compile_options(${name} PRIVATE ${COVLM_WARNINGS})
-  target_link_libraries(${name} PRIVATE covlm_core CLI11::CLI11)
+  # bench_vlm runs a loopback server, as the client tests do.
+  target_link_libraries(${name} PRIVATE covlm_core CLI11::CLI11 PkgConfig::HTTPLIB)
 endforeach()

@@ -119,13 +119,51 @@ std::vector<FrameRecord> key_frames_of(const spd::Dataset& ds, const Sequence& s
   return out;
 }
 
+void run_rule_stages(const BuildOptions& o, BuildReport& report);
+
 }  // namespace
 
 BuildReport run_build(const BuildOptions& o) {
   BuildReport report;
-  for (const auto& s : o.stages)
-    if (std::find(db::kRuleStages.begin(), db::kRuleStages.end(), s) == db::kRuleStages.end())
-      throw std::runtime_error("unknown stage '" + s + "' (expected keyframes, evidence, planning, cdqa)");
+  bool any_rule_stage = false;
+  for (const auto& s : o.stages) {
+    const bool rule = std::find(db::kRuleStages.begin(), db::kRuleStages.end(), s) != db::kRuleStages.end();
+    if (!rule && s != "drafts" && s != "checks")
+      throw std::runtime_error("unknown stage '" + s + "' (expected keyframes, evidence, planning, cdqa, drafts, checks)");
+    any_rule_stage |= rule;
+  }
+  if (any_rule_stage) run_rule_stages(o, report);
+  const auto has = [&](const char* s) { return std::find(o.stages.begin(), o.stages.end(), s) != o.stages.end(); };
+  DraftOptions d = o.drafts;
+  d.spd_root = o.spd_root;
+  d.work_db = o.work_db;
+  d.rules_file = o.rules_file;
+  d.templates_dir = o.templates_dir;
+  d.log = o.log;
+  if (has("drafts")) {
+    report.drafts = run_drafts(d);
+    const DraftReport& r = *report.drafts;
+    log(o.log,
+        "stage drafts    %lld items, %lld already drafted; drafted %lld (%lld passed, %lld kept with failures), "
+        "%lld without a draft, %lld blocked; %lld requests, %lld cache hits, %lld re-asks, %zu image encodings, %.2f s\n",
+        static_cast<long long>(r.items), static_cast<long long>(r.already_drafted), static_cast<long long>(r.drafted),
+        static_cast<long long>(r.passed), static_cast<long long>(r.kept_with_failures),
+        static_cast<long long>(r.no_draft), static_cast<long long>(r.blocked), static_cast<long long>(r.requests_sent),
+        static_cast<long long>(r.cache_hits), static_cast<long long>(r.reasks), r.image_encodings, r.seconds);
+  }
+  if (has("checks")) {
+    auto t0 = Clock::now();
+    report.checks = run_check_stage(d);
+    log(o.log, "stage checks    %lld current versions, %lld pass every check, %lld results changed, %.2f s\n",
+        static_cast<long long>(report.checks->versions), static_cast<long long>(report.checks->passed),
+        static_cast<long long>(report.checks->changed), since(t0));
+  }
+  return report;
+}
+
+namespace {
+
+void run_rule_stages(const BuildOptions& o, BuildReport& report) {
   const Rules rules = load_rules(o.rules_file.empty() ? default_rules_path() : o.rules_file);
   const SequenceSplit split = load_split(o.split_file.empty() ? default_split_path() : o.split_file);
   const TemplateSet templates = load_templates(o.templates_dir.empty() ? templates_dir() : o.templates_dir);
@@ -284,7 +322,7 @@ BuildReport run_build(const BuildOptions& o) {
         sr.sequences_run, sr.sequences_skipped, sr.frames, sr.seconds);
     report.stages.push_back(sr);
   }
-  return report;
 }
 
+}  // namespace
 }  // namespace covlm

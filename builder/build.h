@@ -1,5 +1,5 @@
 // `covlm build`: the rule stages (keyframes, evidence, planning, cdqa) from a V2X-Seq-SPD tree
-// into the work database. Each stage works sequence by sequence, commits each sequence in one
+// into the work database, then the drafts and checks stages (builder/drafts/drafting.h). Each stage works sequence by sequence, commits each sequence in one
 // transaction with the digest of its inputs, and skips sequences already done with the same
 // inputs: a killed build resumes where it stopped, and the result does not depend on the
 // number of threads.
@@ -8,8 +8,11 @@
 #include <cstdio>
 #include <filesystem>
 #include <map>
+#include <optional>
 #include <string>
 #include <vector>
+
+#include "builder/drafts/drafting.h"
 
 namespace covlm {
 
@@ -23,6 +26,7 @@ struct BuildOptions {
   int threads = 0;                   // 0: hardware threads
   bool allow_problems = false;       // build even when the reader reports problems
   FILE* log = stderr;                // progress and timings; nullptr for silence
+  DraftOptions drafts;               // the drafts and checks stages (paths filled from the above)
 };
 
 struct StageReport {
@@ -37,6 +41,8 @@ struct BuildReport {
   std::vector<StageReport> stages;
   std::vector<std::string> problems;  // the reader's, when allowed
   int dropped_sequences = 0;          // in no kept split (test, or not listed)
+  std::optional<DraftReport> drafts;
+  std::optional<CheckStageReport> checks;
 };
 
 // Throws std::runtime_error with a clear message on bad input (reader problems unless allowed,

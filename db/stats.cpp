@@ -30,6 +30,44 @@ double median(std::vector<int64_t> v) {
 
 double share(int64_t a, int64_t b) { return b ? static_cast<double>(a) / static_cast<double>(b) : 0.0; }
 
+// The drafts of each layer and, over the current versions, how many pass each check: the
+// consistency rows of the paper's annotation-validation table.
+ojson draft_stats(Connection& c) {
+  ojson layers = ojson::object();
+  {
+    Statement s(c, "SELECT i.layer, COUNT(*), COUNT(v.item_id) FROM items i LEFT JOIN "
+                   "(SELECT DISTINCT item_id FROM item_versions) v ON v.item_id = i.item_id GROUP BY i.layer ORDER BY i.layer");
+    while (s.step()) layers[s.text(0)] = {{"items", s.int64(1)}, {"drafted", s.int64(2)}, {"undrafted", s.int64(1) - s.int64(2)}};
+  }
+  constexpr const char* kCurrent =
+      "SELECT v.version_id, v.draft_status, v.attempts, v.drafter, i.layer FROM item_versions v JOIN items i "
+      "ON i.item_id = v.item_id WHERE v.version_no = (SELECT MAX(version_no) FROM item_versions w WHERE w.item_id = v.item_id)";
+  {
+    Statement s(c, std::string("SELECT layer, draft_status, COUNT(*) FROM (") + kCurrent + ") GROUP BY layer, draft_status ORDER BY 1, 2");
+    while (s.step()) layers[s.text(0)]["current_" + s.text(1)] = s.int64(2);
+  }
+  {
+    Statement s(c, std::string("SELECT layer, SUM(attempts = 1), SUM(attempts > 1) FROM (") + kCurrent + ") GROUP BY layer ORDER BY 1");
+    while (s.step()) {
+      layers[s.text(0)]["first_attempt"] = s.int64(1);
+      layers[s.text(0)]["asked_again"] = s.int64(2);
+    }
+  }
+  {
+    Statement s(c, std::string("SELECT layer, drafter, COUNT(*) FROM (") + kCurrent + ") GROUP BY layer, drafter ORDER BY 1, 2");
+    while (s.step()) layers[s.text(0)]["by_drafter"][s.text(1)] = s.int64(2);
+  }
+  ojson checks = ojson::object();
+  {
+    Statement s(c, std::string("SELECT cur.layer, r.check_name, SUM(r.passed), COUNT(*) FROM check_results r JOIN (") + kCurrent +
+                       ") cur ON cur.version_id = r.version_id GROUP BY cur.layer, r.check_name ORDER BY 1, 2");
+    while (s.step()) checks[s.text(1)][s.text(0)] = {{"passed", s.int64(2)}, {"checked", s.int64(3)}};
+  }
+  return {{"layers", layers},
+          {"checks", checks},
+          {"cached_responses", scalar(c, "SELECT COUNT(*) FROM request_cache")}};
+}
+
 }  // namespace
 
 ojson rule_layer_stats(WorkDb& db) {
@@ -103,6 +141,7 @@ ojson rule_layer_stats(WorkDb& db) {
   }
   st["commands"] = commands;
   st["maneuvers"] = maneuvers;
+  st["drafts"] = draft_stats(c);
   ojson meta = ojson::object();
   for (const auto& [k, v] : db.all_meta()) meta[k] = v;
   st["provenance"] = meta;
@@ -157,6 +196,25 @@ std::string format_rule_layer_stats(const ojson& st) {
   for (const auto& [sp, m] : st["commands"].items()) add("  %-6s %s\n", sp.c_str(), split_list(m).c_str());
   out += "maneuver-QA references (A maintain, B slow, C brake, D change lane, E accelerate)\n";
   for (const auto& [sp, m] : st["maneuvers"].items()) add("  %-6s %s\n", sp.c_str(), split_list(m).c_str());
+  const auto& d = st["drafts"];
+  if (!d["layers"].empty()) {
+    out += "drafts (current versions)\n";
+    for (const auto& [layer, m] : d["layers"].items())
+      add("  %-3s %6lld items, %6lld drafted (%lld pass every check, %lld kept with failures; %lld asked again)\n",
+          layer.c_str(), static_cast<long long>(m.value("items", 0)), static_cast<long long>(m.value("drafted", 0)),
+          static_cast<long long>(m.value("current_passed", 0)), static_cast<long long>(m.value("current_failed_checks", 0)),
+          static_cast<long long>(m.value("asked_again", 0)));
+    out += "checks passed / checked, per layer\n";
+    static const char* kOrder[] = {"schema", "direction", "object_source", "target_separation", "future_exclusion", "rule_answer"};
+    for (const char* name : kOrder) {
+      if (!d["checks"].contains(name)) continue;
+      std::string s;
+      for (const auto& [layer, v] : d["checks"][name].items())
+        s += (s.empty() ? "" : ", ") + layer + " " + std::to_string(v["passed"].get<int64_t>()) + "/" +
+             std::to_string(v["checked"].get<int64_t>());
+      add("  %-18s %s\n", name, s.c_str());
+    }
+  }
   return out;
 }
 

@@ -2,6 +2,8 @@
 
 #include <algorithm>
 
+#include "db/drafts_db.h"
+
 namespace covlm::db {
 namespace {
 
@@ -135,6 +137,7 @@ void WorkDb::migrate() {
   Transaction tx(conn_);
   if (v < 1) conn_.exec(kSchemaV1);
   if (v < 2) conn_.exec(kSchemaV2);
+  if (v < 3) conn_.exec(drafts_schema_v3());
   conn_.set_user_version(kSchemaVersion);
   tx.commit();
 }

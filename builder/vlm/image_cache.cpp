@@ -1,5 +1,6 @@
 #include "builder/vlm/image_cache.h"
 
+#include <chrono>
 #include <stdexcept>
 
 #include "builder/util/sha256.h"
@@ -65,6 +66,30 @@ size_t ImageCache::encode_count() const {
 size_t ImageCache::size() const {
   std::lock_guard<std::mutex> lock(mutex_);
   return entries_.size();
+}
+
+size_t ImageCache::release_unused() {
+  std::lock_guard<std::mutex> lock(mutex_);
+  size_t released = 0;
+  for (auto it = entries_.begin(); it != entries_.end();) {
+    const auto& f = it->second;
+    const bool ready = f.wait_for(std::chrono::seconds(0)) == std::future_status::ready;
+    bool unused = false;
+    if (ready) {
+      try {
+        unused = f.get().use_count() == 1;
+      } catch (...) {
+        unused = true;  // a failed encoding: nothing to keep
+      }
+    }
+    if (unused) {
+      it = entries_.erase(it);
+      ++released;
+    } else {
+      ++it;
+    }
+  }
+  return released;
 }
 
 }  // namespace covlm::vlm

@@ -27,6 +27,10 @@ class ImageCache {
   Image get_bytes(std::string_view bytes, int64_t pixel_budget);
   Image get_blank(int width, int height);
 
+  // Drops the finished entries nobody else holds: a long run keeps only the images of the
+  // frames in progress. An image asked for again after that is encoded (and counted) again.
+  size_t release_unused();
+
   size_t encode_count() const;  // encodings performed (a cache hit does not count)
   size_t size() const;          // entries held
 

@@ -1,0 +1,544 @@
+#include "builder/drafts/drafting.h"
+
+#include <algorithm>
+#include <chrono>
+#include <condition_variable>
+#include <deque>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <set>
+#include <stdexcept>
+#include <thread>
+
+#include "builder/drafts/context.h"
+#include "builder/drafts/evaluate.h"
+#include "builder/drafts/offline.h"
+#include "builder/drafts/prompts.h"
+#include "builder/layers/templates.h"
+#include "builder/paths.h"
+#include "builder/rules.h"
+#include "builder/util/progress.h"
+#include "builder/util/sha256.h"
+#include "builder/vlm/image_cache.h"
+#include "covlm/version.h"
+#include "db/drafts_db.h"
+#include "db/request_cache.h"
+#include "db/work_db.h"
+
+namespace covlm {
+namespace {
+
+using json = nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+struct Inputs {
+  Rules rules;
+  TemplateSet templates;
+  drafts::PromptSet prompts;
+};
+
+Inputs load_inputs(const DraftOptions& o) {
+  return {load_rules(o.rules_file.empty() ? default_rules_path() : o.rules_file),
+          load_templates(o.templates_dir.empty() ? templates_dir() : o.templates_dir),
+          drafts::load_prompts(o.prompts_file.empty() ? drafts::default_prompts_path() : o.prompts_file)};
+}
+
+bool wants(const DraftOptions& o, const char* layer) {
+  return std::find(o.layers.begin(), o.layers.end(), layer) != o.layers.end();
+}
+
+// The items of every frame, in frame order: L2, the 16 L3 records, and L4 for CP examples.
+std::vector<db::Item> items_of(const drafts::FrameContext& ctx) {
+  std::vector<db::Item> out;
+  const std::string& s = ctx.frame.sample_id;
+  out.push_back({db::item_id_for(s, "L2"), "L2", s, "", 0});
+  for (size_t i = 0; i < ctx.cdqa.size(); ++i)
+    out.push_back({db::item_id_for(s, "L3", ctx.cdqa[i].template_id), "L3", s, ctx.cdqa[i].template_id,
+                   static_cast<int>(i)});
+  if (ctx.is_cp_example()) out.push_back({db::item_id_for(s, "L4"), "L4", s, "", 0});
+  return out;
+}
+
+struct FrameImages {
+  vlm::ImageCache::Image ego, road;
+  std::string error;
+};
+
+// Encodes the images of upcoming frames on a thread of its own, a bounded distance ahead of the
+// dispatcher, so the event loop never waits for JPEG work it could have overlapped.
+class ImagePrefetcher {
+ public:
+  ImagePrefetcher(vlm::ImageCache& cache, std::vector<std::pair<std::filesystem::path, std::filesystem::path>> paths,
+                  int64_t budget, size_t ahead)
+      : cache_(cache), paths_(std::move(paths)), budget_(budget), ahead_(ahead), done_(paths_.size()) {
+    thread_ = std::thread([this] { work(); });
+  }
+  ~ImagePrefetcher() {
+    {
+      std::lock_guard<std::mutex> l(m_);
+      stop_ = true;
+    }
+    cv_.notify_all();
+    thread_.join();
+  }
+  FrameImages take(size_t i) {
+    std::unique_lock<std::mutex> l(m_);
+    taken_ = std::max(taken_, i + 1);
+    cv_.notify_all();
+    cv_.wait(l, [&] { return done_[i].has_value(); });
+    FrameImages out = std::move(*done_[i]);
+    done_[i].reset();
+    return out;
+  }
+
+ private:
+  void work() {
+    for (size_t i = 0; i < paths_.size(); ++i) {
+      {
+        std::unique_lock<std::mutex> l(m_);
+        cv_.wait(l, [&] { return stop_ || i < taken_ + ahead_; });
+        if (stop_) return;
+      }
+      FrameImages fi;
+      try {
+        fi.ego = cache_.get_file(paths_[i].first, budget_);
+        fi.road = paths_[i].second.empty() ? cache_.get_blank(fi.ego->width, fi.ego->height)
+                                           : cache_.get_file(paths_[i].second, budget_);
+      } catch (const std::exception& e) {
+        fi.error = e.what();
+      }
+      std::lock_guard<std::mutex> l(m_);
+      done_[i] = std::move(fi);
+      cv_.notify_all();
+    }
+  }
+  vlm::ImageCache& cache_;
+  std::vector<std::pair<std::filesystem::path, std::filesystem::path>> paths_;
+  int64_t budget_;
+  size_t ahead_;
+  std::vector<std::optional<FrameImages>> done_;
+  size_t taken_ = 0;
+  bool stop_ = false;
+  std::mutex m_;
+  std::condition_variable cv_;
+  std::thread thread_;
+};
+
+struct FrameWork {
+  std::unique_ptr<drafts::FrameContext> ctx;
+  std::optional<json> l2;         // the current L2 annotation, once there is one
+  std::vector<db::Item> waiting;  // L3/L4 items waiting for the L2 description
+  FrameImages images;
+  int outstanding = 0;
+};
+
+struct Job {
+  db::Item item;
+  FrameWork* fw = nullptr;
+  const CdqaItem* cdqa = nullptr;
+  const CdqaTemplate* tpl = nullptr;
+  int attempt = 1;
+  std::vector<std::string> failures;  // of the previous attempt, stated in this one's prompt
+  std::string prompt, key;
+  json params, image_hashes;
+};
+
+class Drafter {
+ public:
+  Drafter(const DraftOptions& o, const Inputs& in, db::WorkDb& db, DraftReport& report)
+      : o_(o), in_(in), db_(db), report_(report), http_(o.drafter == "http"),
+        progress_(o.log, "drafts", 0) {
+    if (o.drafter != "http" && o.drafter != "offline")
+      throw std::runtime_error("unknown drafter '" + o.drafter + "' (expected http or offline)");
+    if (o.max_attempts < 1) throw std::runtime_error("max attempts must be at least 1");
+    if (http_) client_ = std::make_unique<vlm::VlmClient>(o.client);
+  }
+
+  void run() {
+    // Register every frame's items, then work out which frames have something to draft.
+    const std::vector<FrameRecord> frames = db_.frames();
+    std::vector<std::pair<size_t, std::vector<db::Item>>> todo;  // frame index, its undrafted items
+    {
+      db::Transaction tx(db_.conn());
+      for (size_t i = 0; i < frames.size(); ++i) {
+        auto ctx = drafts::load_frame_context(db_, frames[i]);
+        db::upsert_items(db_.conn(), items_of(*ctx));
+      }
+      tx.commit();
+    }
+    std::map<std::string, std::vector<db::Item>> undrafted;
+    for (const char* layer : {"L2", "L3", "L4"}) {
+      if (!wants(o_, layer)) continue;
+      const auto ids = db::undrafted_item_ids(db_.conn(), layer);
+      const auto all = db::items(db_.conn(), layer);
+      report_.items += static_cast<int64_t>(all.size());
+      report_.already_drafted += static_cast<int64_t>(all.size() - ids.size());
+      std::set<std::string> want(ids.begin(), ids.end());
+      for (const auto& it : all)
+        if (want.count(it.item_id)) undrafted[it.sample_id].push_back(it);
+    }
+    int64_t total = 0;
+    for (size_t i = 0; i < frames.size(); ++i)
+      if (auto it = undrafted.find(frames[i].sample_id); it != undrafted.end()) {
+        todo.emplace_back(i, std::move(it->second));
+        total += static_cast<int64_t>(todo.back().second.size());
+      }
+    if (o_.limit > 0) total = std::min(total, o_.limit);
+    progress_.set_total(total);
+    if (todo.empty()) {
+      progress_.finish();
+      return;
+    }
+
+    std::unique_ptr<ImagePrefetcher> prefetch;
+    if (http_) {
+      std::vector<std::pair<std::filesystem::path, std::filesystem::path>> paths;
+      for (const auto& [fi, items] : todo) {
+        const FrameRecord& f = frames[fi];
+        paths.emplace_back(o_.spd_root / f.ego_image,
+                           f.roadside_present && !f.infra_image.empty() ? o_.spd_root / f.infra_image : "");
+      }
+      prefetch = std::make_unique<ImagePrefetcher>(cache_, std::move(paths), o_.image_pixel_budget, 4);
+    }
+
+    const size_t queue_target = http_ ? static_cast<size_t>(std::max(2 * o_.client.max_in_flight, 4)) : 1;
+    size_t next = 0;
+    while (true) {
+      while (next < todo.size() && (!http_ || client_->pending() < queue_target) && !limit_reached()) {
+        activate(frames[todo[next].first], std::move(todo[next].second), prefetch ? prefetch->take(next) : FrameImages{});
+        ++next;
+      }
+      if (!http_ || client_->pending() == 0) {
+        if (next >= todo.size() || limit_reached()) break;
+        continue;
+      }
+      for (vlm::Result& r : client_->poll(100)) on_result(std::move(r));
+      if (frames_.size() > 64) retire_frames();
+    }
+    progress_.finish();
+  }
+
+ private:
+  bool limit_reached() const { return o_.limit > 0 && started_ >= o_.limit; }
+
+  void activate(const FrameRecord& f, std::vector<db::Item> items, FrameImages images) {
+    auto fw = std::make_unique<FrameWork>();
+    fw->ctx = drafts::load_frame_context(db_, f);
+    fw->images = std::move(images);
+    if (auto v = db::current_version(db_.conn(), db::item_id_for(f.sample_id, "L2"))) fw->l2 = json::parse(v->content_json);
+    FrameWork* w = fw.get();
+    frames_.push_back(std::move(fw));
+    if (!w->images.error.empty()) {
+      progress_.note("drafts: " + f.sample_id + ": " + w->images.error);
+      // Nothing is recorded: the items stay undrafted and a rerun (with the image fixed) takes them up.
+      report_.no_draft += static_cast<int64_t>(items.size());
+      progress_.add(static_cast<int64_t>(items.size()), static_cast<int64_t>(items.size()));
+      return;
+    }
+    for (const auto& it : items) {
+      if (limit_reached()) break;
+      if (it.layer != "L2" && !w->l2) {
+        // Its L2 description comes first (this run drafts it, or a later one must).
+        if (wants(o_, "L2")) w->waiting.push_back(it);
+        else {
+          ++report_.blocked;
+          progress_.add(1, 1);
+        }
+        ++started_;
+        continue;
+      }
+      ++started_;
+      start_item(w, it);
+    }
+  }
+
+  void start_item(FrameWork* w, const db::Item& it) {
+    auto job = std::make_unique<Job>();
+    job->item = it;
+    job->fw = w;
+    if (it.layer == "L3") {
+      for (const auto& c : w->ctx->cdqa)
+        if (c.template_id == it.template_id) job->cdqa = &c;
+      job->tpl = in_.templates.find(it.template_id);
+      if (!job->cdqa || !job->tpl) throw std::runtime_error("item " + it.item_id + ": no CDQA record or template");
+    }
+    ++w->outstanding;
+    attempt(std::move(job));
+  }
+
+  std::string prompt_for(const Job& j) const {
+    const auto& ctx = *j.fw->ctx;
+    if (j.item.layer == "L2") return drafts::l2_prompt(in_.prompts, ctx, j.failures);
+    if (j.item.layer == "L3") return drafts::l3_prompt(in_.prompts, ctx, *j.cdqa, *j.tpl, *j.fw->l2, j.failures);
+    return drafts::l4_prompt(in_.prompts, ctx, in_.rules, *j.fw->l2, j.failures);
+  }
+
+  json offline_answer(const Job& j) const {
+    const auto& ctx = *j.fw->ctx;
+    if (j.item.layer == "L2") return drafts::offline_l2(ctx);
+    if (j.item.layer == "L3") return drafts::offline_l3(ctx, *j.cdqa, *j.tpl, in_.rules);
+    return drafts::offline_l4(ctx, in_.rules);
+  }
+
+  static json image_record(const vlm::EncodedImage& im) {
+    return {{"source_sha256", im.source_sha256}, {"pixel_budget", im.pixel_budget}, {"width", im.width},
+            {"height", im.height}, {"jpeg_sha256", im.jpeg_sha256}, {"kind", im.source_kind}};
+  }
+
+  void attempt(std::unique_ptr<Job> job) {
+    if (!http_) {
+      db::CachedResponse r;
+      r.status = "ok";
+      r.content = offline_answer(*job).dump();
+      r.server_model = drafts::kOfflineModel;
+      job->params = json::object();
+      job->image_hashes = json::array();
+      handle(std::move(job), r, /*store=*/false);
+      return;
+    }
+    const vlm::ClientConfig& c = client_->config();
+    const auto& lp = in_.prompts.layer(job->item.layer);
+    job->prompt = prompt_for(*job);
+    job->params = {{"temperature", c.temperature}, {"seed", c.seed}, {"max_tokens", c.max_tokens},
+                   {"image_pixel_budget", o_.image_pixel_budget}, {"schema_name", lp.schema_name}};
+    const auto& im = job->fw->images;
+    job->image_hashes = json::array({image_record(*im.ego), image_record(*im.road)});
+    const std::vector<std::string> image_keys = {
+        im.ego->source_sha256 + "@" + std::to_string(im.ego->pixel_budget),
+        (im.road->source_kind == "blank" ? "blank:" + std::to_string(im.road->width) + "x" + std::to_string(im.road->height)
+                                         : im.road->source_sha256) + "@" + std::to_string(im.road->pixel_budget)};
+    const std::string caption2 = job->fw->ctx->frame.roadside_present
+                                     ? in_.prompts.image_captions[1]
+                                     : "Image 2: no roadside image is paired with this frame (blank).";
+    const std::string text = in_.prompts.image_captions[0] + "\n" + caption2 + "\n" + job->prompt;
+    job->key = db::request_key(c.model, job->params, text, image_keys);
+    if (!o_.refresh || refreshed_.count(job->key))
+      if (auto hit = db::lookup_response(db_.conn(), job->key); hit && (hit->status == "ok" || hit->status == "truncated")) {
+        ++report_.cache_hits;
+        handle(std::move(job), *hit, /*store=*/false);
+        return;
+      }
+    vlm::Request req;
+    req.caller_id = job->item.item_id + "#" + std::to_string(job->attempt);
+    req.parts = {vlm::text_part(in_.prompts.image_captions[0]), vlm::image_part(vlm::data_url_of(im.ego)),
+                 vlm::text_part(caption2), vlm::image_part(vlm::data_url_of(im.road)), vlm::text_part(job->prompt)};
+    req.schema_json = lp.schema.dump();
+    req.schema_name = lp.schema_name;
+    const vlm::Ticket t = client_->submit(std::move(req));
+    in_flight_[t] = std::move(job);
+  }
+
+  void on_result(vlm::Result&& r) {
+    auto it = in_flight_.find(r.ticket);
+    if (it == in_flight_.end()) return;
+    std::unique_ptr<Job> job = std::move(it->second);
+    in_flight_.erase(it);
+    ++report_.requests_sent;
+    db::CachedResponse c;
+    c.request_key = job->key;
+    c.model = r.sampling.model;
+    c.server_model = r.server_model;
+    c.params_json = job->params.dump();
+    c.prompt_sha256 = r.body_sha256;
+    c.image_hashes_json = job->image_hashes.dump();
+    c.status = r.status == vlm::ResultStatus::Ok          ? "ok"
+               : r.status == vlm::ResultStatus::Truncated ? "truncated"
+               : r.status == vlm::ResultStatus::HttpError ? "http_error"
+               : r.status == vlm::ResultStatus::BadResponse ? "bad_response"
+                                                            : "transport_error";
+    c.http_code = r.http_code;
+    c.content = r.content;
+    c.raw_response = r.raw_body;
+    c.attempts = r.attempts;
+    c.elapsed_s = r.elapsed_s;
+    c.prompt_tokens = r.prompt_tokens;
+    c.completion_tokens = r.completion_tokens;
+    if (o_.refresh) refreshed_.insert(job->key);
+    error_ = r.error;
+    handle(std::move(job), c, /*store=*/true);
+  }
+
+  drafts::Evaluation evaluate(const Job& j, const std::string& content) const {
+    const auto& ctx = *j.fw->ctx;
+    if (j.item.layer == "L2") return drafts::evaluate_l2(content, ctx, in_.prompts, in_.rules);
+    if (j.item.layer == "L3") return drafts::evaluate_l3(content, ctx, *j.cdqa, *j.tpl, in_.prompts, in_.rules);
+    return drafts::evaluate_l4(content, ctx, in_.prompts, in_.rules);
+  }
+
+  // One answer for one attempt: committed together with its cache row, then either kept as the
+  // item's version or asked again with its failures stated.
+  void handle(std::unique_ptr<Job> job, const db::CachedResponse& r, bool store) {
+    const bool answered = r.status == "ok" || r.status == "truncated";
+    drafts::Evaluation ev;
+    if (r.status == "truncated") {
+      ev.checks.push_back({"schema", false, {"the answer was cut off at max_tokens (finish_reason length)"}});
+      ev.failures.push_back("schema: the answer was cut off at the token limit; answer more briefly");
+    } else if (answered) {
+      ev = evaluate(*job, r.content);
+    }
+    const bool keep = answered && (ev.passed() || job->attempt >= effective_attempts());
+    db::Transaction tx(db_.conn());
+    if (store) db::store_response(db_.conn(), r);
+    db::DraftAttempt a{job->item.item_id, job->attempt, job->key,
+                       !answered ? r.status : ev.passed() ? "passed" : "failed_checks",
+                       json(answered ? ev.failures : std::vector<std::string>{error_}).dump()};
+    db::record_attempt(db_.conn(), a);
+    std::optional<json> kept;
+    if (keep) {
+      db::ItemVersion v;
+      v.item_id = job->item.item_id;
+      v.version_no = 1;
+      v.origin = http_ ? "drafted" : "offline";
+      v.content_json = (ev.annotation.is_null() ? json{{"unparsed_content", r.content}} : ev.annotation).dump();
+      v.draft_status = ev.passed() ? "passed" : "failed_checks";
+      v.attempts = job->attempt;
+      v.drafter = http_ ? "http" : "offline";
+      v.model = http_ ? client_->config().model : drafts::kOfflineModel;
+      v.server_model = r.server_model;
+      v.params_json = job->params.dump();
+      v.prompt_sha256 = http_ ? sha256_hex(job->prompt) : "";
+      v.prompts_version = in_.prompts.version + "@" + in_.prompts.sha256.substr(0, 16);
+      v.image_hashes_json = job->image_hashes.dump();
+      v.request_key = job->key;
+      v.author = v.drafter;
+      v.checks = ev.checks;
+      if (db::insert_version(db_.conn(), v)) {
+        ++report_.drafted;
+        (ev.passed() ? report_.passed : report_.kept_with_failures) += 1;
+      }
+      kept = json::parse(v.content_json);
+    }
+    tx.commit();
+
+    FrameWork* w = job->fw;
+    if (!answered) {
+      progress_.note("drafts: " + job->item.item_id + ": no draft: " + r.status + (error_.empty() ? "" : ": " + error_));
+      ++report_.no_draft;
+      done_with(w, 1);
+      // L3/L4 waiting for this L2 stay undrafted; a rerun takes them up.
+      if (job->item.layer == "L2") {
+        report_.blocked += static_cast<int64_t>(w->waiting.size());
+        progress_.add(static_cast<int64_t>(w->waiting.size()), static_cast<int64_t>(w->waiting.size()));
+        w->waiting.clear();
+      }
+      return;
+    }
+    if (!keep) {
+      ++report_.reasks;
+      job->failures = ev.failures;
+      ++job->attempt;
+      attempt(std::move(job));
+      return;
+    }
+    done_with(w, ev.passed() ? 0 : 1);
+    if (job->item.layer == "L2") {
+      w->l2 = kept;
+      std::vector<db::Item> waiting;
+      waiting.swap(w->waiting);
+      for (const auto& it : waiting) start_item(w, it);
+    }
+  }
+
+  int effective_attempts() const { return http_ ? o_.max_attempts : 1; }  // offline drafts are deterministic
+
+  void done_with(FrameWork* w, int failed) {
+    --w->outstanding;
+    progress_.add(1, failed);
+  }
+
+  // Frames whose items are all done release their images (the cache keeps what others hold).
+  void retire_frames() {
+    frames_.erase(std::remove_if(frames_.begin(), frames_.end(),
+                                 [](const auto& f) { return f->outstanding == 0 && f->waiting.empty(); }),
+                  frames_.end());
+    cache_.release_unused();
+  }
+
+  const DraftOptions& o_;
+  const Inputs& in_;
+  db::WorkDb& db_;
+  DraftReport& report_;
+  bool http_;
+  Progress progress_;
+  std::unique_ptr<vlm::VlmClient> client_;
+  vlm::ImageCache cache_;
+  std::deque<std::unique_ptr<FrameWork>> frames_;
+  std::map<vlm::Ticket, std::unique_ptr<Job>> in_flight_;
+  std::set<std::string> refreshed_;
+  std::string error_;
+  int64_t started_ = 0;
+
+ public:
+  size_t encodings() const { return cache_.encode_count(); }
+};
+
+}  // namespace
+
+DraftReport run_drafts(const DraftOptions& o) {
+  const auto t0 = Clock::now();
+  const Inputs in = load_inputs(o);
+  // Each answer is its own transaction; NORMAL keeps every commit across a killed process (WAL)
+  // without an fsync per answer.
+  db::WorkDb db(o.work_db, db::Durability::Normal);
+  if (db.frames().empty()) throw std::runtime_error(o.work_db.string() + ": no key frames: run the rule stages first");
+  {
+    db::Transaction tx(db.conn());
+    db.set_meta("prompts_version", in.prompts.version);
+    db.set_meta("prompts_sha256", in.prompts.sha256);
+    db.set_meta("drafter", o.drafter);
+    db.set_meta("draft_model", o.drafter == "http" ? o.client.model : drafts::kOfflineModel);
+    tx.commit();
+  }
+  DraftReport report;
+  Drafter d(o, in, db, report);
+  d.run();
+  report.image_encodings = d.encodings();
+  report.seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+  return report;
+}
+
+CheckStageReport run_check_stage(const DraftOptions& o) {
+  const Inputs in = load_inputs(o);
+  db::WorkDb db(o.work_db, db::Durability::Normal);
+  CheckStageReport rep;
+  std::map<std::string, std::unique_ptr<drafts::FrameContext>> contexts;
+  std::map<std::string, FrameRecord> frames;
+  for (auto& f : db.frames()) frames[f.sample_id] = f;
+  std::map<std::string, db::Item> items;
+  for (auto& it : db::items(db.conn())) items[it.item_id] = it;
+  db::Transaction tx(db.conn());
+  for (const auto& v : db::current_versions(db.conn())) {
+    const db::Item& it = items.at(v.item_id);
+    auto& ctx = contexts[it.sample_id];
+    if (!ctx) ctx = drafts::load_frame_context(db, frames.at(it.sample_id));
+    const CdqaItem* item = nullptr;
+    for (const auto& c : ctx->cdqa)
+      if (c.template_id == it.template_id) item = &c;
+    const json a = json::parse(v.content_json);
+    drafts::Evaluation ev;
+    if (a.contains("unparsed_content")) {
+      ev.checks.push_back({"schema", false, {"the answer did not parse"}});
+      ev.failures.push_back("schema: the answer did not parse");
+    } else {
+      ev = drafts::recheck(it.layer, a, *ctx, item, in.templates.find(it.template_id), in.prompts, in.rules);
+    }
+    const std::string status = ev.passed() ? "passed" : "failed_checks";
+    bool same = status == v.draft_status && ev.checks.size() == v.checks.size();
+    for (size_t i = 0; same && i < ev.checks.size(); ++i)
+      same = ev.checks[i].check == v.checks[i].check && ev.checks[i].passed == v.checks[i].passed &&
+             ev.checks[i].messages == v.checks[i].messages;
+    if (!same) {
+      db::replace_checks(db.conn(), v.version_id, ev.checks, status);
+      ++rep.changed;
+    }
+    ++rep.versions;
+    rep.passed += ev.passed() ? 1 : 0;
+    if (contexts.size() > 256) contexts.clear();
+  }
+  tx.commit();
+  return rep;
+}
+
+}  // namespace covlm

@@ -1,0 +1,61 @@
+// The `drafts` and `checks` stages (issue 4; docs/drafting.md): L2 scene descriptions per frame,
+// L3 answers and reasons for the 16 templates, L4 rationales per CP example, drafted by a
+// Qwen3-VL server over HTTP or by the offline drafter, held to the records by the checks, and
+// stored as item versions with their provenance.
+//
+// Every answer is committed with its request-cache row as it arrives, so a killed run loses
+// nothing it was told and a rerun asks only for what is missing; a cached request is never
+// sent again unless `refresh`. A draft that fails a check is asked again with the failures in
+// the prompt, up to `max_attempts`, then kept with its failures recorded.
+#pragma once
+
+#include <cstdint>
+#include <cstdio>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "builder/vlm/client.h"
+
+namespace covlm {
+
+struct DraftOptions {
+  std::filesystem::path spd_root;       // where the frames' images are (the HTTP drafter)
+  std::filesystem::path work_db;
+  std::filesystem::path rules_file;     // empty: templates/rules-v1.json
+  std::filesystem::path templates_dir;  // empty: the toolkit's
+  std::filesystem::path prompts_file;   // empty: templates/draft-prompts-v1.json
+  std::string drafter = "offline";      // offline | http
+  vlm::ClientConfig client;             // the HTTP drafter's server(s)
+  int64_t image_pixel_budget = 1048576;
+  int max_attempts = 3;                 // per item, the first included
+  bool refresh = false;                 // ask again even when the request is cached
+  std::vector<std::string> layers{"L2", "L3", "L4"};
+  int64_t limit = 0;                    // draft at most this many items in this run (0: all)
+  FILE* log = stderr;
+};
+
+struct DraftReport {
+  int64_t items = 0;             // of the selected layers
+  int64_t already_drafted = 0;   // had a version before this run
+  int64_t drafted = 0;           // versions written by this run
+  int64_t passed = 0;            // of those, passing every check
+  int64_t kept_with_failures = 0;
+  int64_t no_draft = 0;          // the server gave no usable answer (error recorded; a rerun retries)
+  int64_t blocked = 0;           // L3/L4 items whose frame has no L2 description yet
+  int64_t requests_sent = 0;     // answered over HTTP in this run
+  int64_t cache_hits = 0;        // answers replayed from the request cache
+  int64_t reasks = 0;            // attempts after a failed check
+  size_t image_encodings = 0;
+  double seconds = 0;
+};
+
+DraftReport run_drafts(const DraftOptions& options);
+
+struct CheckStageReport {
+  int64_t versions = 0, passed = 0, changed = 0;
+};
+// Re-runs the checks on every item's current version (after a rules change or a correction).
+CheckStageReport run_check_stage(const DraftOptions& options);
+
+}  // namespace covlm

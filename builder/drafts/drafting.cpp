@@ -153,7 +153,12 @@ class Drafter {
     if (o.drafter != "http" && o.drafter != "offline")
       throw std::runtime_error("unknown drafter '" + o.drafter + "' (expected http or offline)");
     if (o.max_attempts < 1) throw std::runtime_error("max attempts must be at least 1");
-    if (http_) client_ = std::make_unique<vlm::VlmClient>(o.client);
+    if (http_) {
+      vlm::ClientConfig c = o.client;
+      // Failed attempts are worth a line each (the client redacts the key from them).
+      if (o.log && !c.log) c.log = [this](const std::string& line) { progress_.note(line); };
+      client_ = std::make_unique<vlm::VlmClient>(std::move(c));
+    }
   }
 
   void run() {
@@ -270,9 +275,9 @@ class Drafter {
 
   std::string prompt_for(const Job& j) const {
     const auto& ctx = *j.fw->ctx;
-    if (j.item.layer == "L2") return drafts::l2_prompt(in_.prompts, ctx, j.failures);
-    if (j.item.layer == "L3") return drafts::l3_prompt(in_.prompts, ctx, *j.cdqa, *j.tpl, *j.fw->l2, j.failures);
-    return drafts::l4_prompt(in_.prompts, ctx, in_.rules, *j.fw->l2, j.failures);
+    if (j.item.layer == "L2") return drafts::l2_prompt(in_.prompts, ctx, j.failures, j.attempt);
+    if (j.item.layer == "L3") return drafts::l3_prompt(in_.prompts, ctx, *j.cdqa, *j.tpl, *j.fw->l2, j.failures, j.attempt);
+    return drafts::l4_prompt(in_.prompts, ctx, in_.rules, *j.fw->l2, j.failures, j.attempt);
   }
 
   json offline_answer(const Job& j) const {

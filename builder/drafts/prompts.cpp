@@ -38,18 +38,20 @@ std::string fill(std::string text, const std::map<std::string, std::string>& var
   return text;
 }
 
-std::string failures_block(const PromptSet& p, const std::vector<std::string>& failures) {
+// The attempt number is part of the text: an attempt whose failures repeat the previous one's
+// must not be the same request, or the cache would replay the answer that failed.
+std::string failures_block(const PromptSet& p, const std::vector<std::string>& failures, int attempt) {
   if (failures.empty()) return "";
   std::string list;
   for (const auto& f : failures) list += "- " + f + "\n";
   list.pop_back();
-  return "\n\n" + fill(p.retry, {{"failure_list", list}});
+  return "\n\n" + fill(p.retry, {{"failure_list", list}, {"attempt", std::to_string(attempt)}});
 }
 
 std::string assemble(const PromptSet& p, const LayerPrompt& lp, const std::map<std::string, std::string>& vars,
-                     const std::vector<std::string>& failures) {
+                     const std::vector<std::string>& failures, int attempt) {
   std::string text = fill(lp.task, vars) + "\n\n" + fill(lp.inputs, vars) + "\n\nRules:\n" + p.common_rules;
-  text += failures_block(p, failures);
+  text += failures_block(p, failures, attempt);
   text += "\n\n" + fill(p.output, {{"schema", lp.schema.dump()}});
   return text;
 }
@@ -125,8 +127,8 @@ std::string scene_description_text(const json& l2) {
          "\nComplementary observations: " + get("complementary_observations");
 }
 
-std::string l2_prompt(const PromptSet& p, const FrameContext& ctx, const std::vector<std::string>& failures) {
-  return assemble(p, p.layer("L2"), {{"records", records_text(ctx)}}, failures);
+std::string l2_prompt(const PromptSet& p, const FrameContext& ctx, const std::vector<std::string>& failures, int attempt) {
+  return assemble(p, p.layer("L2"), {{"records", records_text(ctx)}}, failures, attempt);
 }
 
 std::string released_answer_text(const FrameContext& ctx, const CdqaItem& item) {
@@ -146,7 +148,7 @@ std::string released_answer_text(const FrameContext& ctx, const CdqaItem& item) 
 }
 
 std::string l3_prompt(const PromptSet& p, const FrameContext& ctx, const CdqaItem& item, const CdqaTemplate& tpl,
-                      const json& l2, const std::vector<std::string>& failures) {
+                      const json& l2, const std::vector<std::string>& failures, int attempt) {
   std::string form, options;
   if (tpl.answer_form == "option") {
     form = "one of the options";
@@ -179,16 +181,16 @@ std::string l3_prompt(const PromptSet& p, const FrameContext& ctx, const CdqaIte
                    {"scene_description", scene_description_text(l2)},
                    {"records", records_text(ctx)},
                    {"facts", facts}},
-                  failures);
+                  failures, attempt);
 }
 
 std::string l4_prompt(const PromptSet& p, const FrameContext& ctx, const Rules& rules, const json& l2,
-                      const std::vector<std::string>& failures) {
+                      const std::vector<std::string>& failures, int attempt) {
   return assemble(p, p.layer("L4"),
                   {{"scene_description", scene_description_text(l2)},
                    {"critical_objects", records_text(critical_objects(ctx, rules.l4))},
                    {"recorded_behaviour", ctx.plan ? recorded_behaviour_text(*ctx.plan) : "unavailable"}},
-                  failures);
+                  failures, attempt);
 }
 
 }  // namespace covlm::drafts

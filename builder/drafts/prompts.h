@@ -37,12 +37,13 @@ std::filesystem::path default_prompts_path();
 std::string scene_description_text(const nlohmann::json& l2);
 
 // The task text of one attempt: everything after the two images. `failures` are the previous
-// attempt's check failures (empty on the first attempt).
-std::string l2_prompt(const PromptSet& p, const FrameContext& ctx, const std::vector<std::string>& failures);
+// attempt's check failures (empty on the first attempt); `attempt` counts from 1.
+std::string l2_prompt(const PromptSet& p, const FrameContext& ctx, const std::vector<std::string>& failures,
+                      int attempt = 1);
 std::string l3_prompt(const PromptSet& p, const FrameContext& ctx, const CdqaItem& item, const CdqaTemplate& tpl,
-                      const nlohmann::json& l2, const std::vector<std::string>& failures);
+                      const nlohmann::json& l2, const std::vector<std::string>& failures, int attempt = 1);
 std::string l4_prompt(const PromptSet& p, const FrameContext& ctx, const Rules& rules, const nlohmann::json& l2,
-                      const std::vector<std::string>& failures);
+                      const std::vector<std::string>& failures, int attempt = 1);
 
 // Neutral tokens in a rule answer replaced by released ids (the L3 record speaks in [E#]/[I#]),
 // as the one-line answer the record shows.

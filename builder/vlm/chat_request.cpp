@@ -1,5 +1,8 @@
 #include "builder/vlm/chat_request.h"
 
+#include <algorithm>
+#include <array>
+
 #include <nlohmann/json.hpp>
 #include <stdexcept>
 
@@ -64,14 +67,41 @@ void validate_request(const Request& request) {
   if (request.max_tokens && *request.max_tokens <= 0) reject(request, "max_tokens must be > 0");
 }
 
+namespace {
+
+// Characters a data URL of base64 may hold; none of them needs escaping inside a JSON string.
+bool json_safe_url(const std::string& url) {
+  static const auto table = [] {
+    std::array<bool, 256> t{};
+    for (int c = 'A'; c <= 'Z'; ++c) t[static_cast<size_t>(c)] = true;
+    for (int c = 'a'; c <= 'z'; ++c) t[static_cast<size_t>(c)] = true;
+    for (int c = '0'; c <= '9'; ++c) t[static_cast<size_t>(c)] = true;
+    for (char c : std::string_view("+/=:;,-._")) t[static_cast<unsigned char>(c)] = true;
+    return t;
+  }();
+  return std::all_of(url.begin(), url.end(), [](char c) { return table[static_cast<unsigned char>(c)]; });
+}
+
+std::string slot_name(size_t k) { return "covlm-image-slot-" + std::to_string(k); }
+
+}  // namespace
+
 std::string build_chat_body(const Sampling& sampling, const Request& request) {
   validate_request(request);
+  // Images go in after serialisation: escaping hundreds of kilobytes of base64 one character at
+  // a time was most of the client's CPU, and a data URL never needs escaping. A placeholder is
+  // only found as `"url":"slot"`, which a text part cannot produce (its quotes are escaped).
+  std::vector<const std::string*> spliced;
   json content = json::array();
   for (const auto& part : request.parts) {
-    if (part.kind == ContentPart::Kind::Text)
+    if (part.kind == ContentPart::Kind::Text) {
       content.push_back({{"type", "text"}, {"text", part.text}});
-    else
+    } else if (json_safe_url(*part.image)) {
+      content.push_back({{"type", "image_url"}, {"image_url", {{"url", slot_name(spliced.size())}}}});
+      spliced.push_back(part.image.get());
+    } else {
       content.push_back({{"type", "image_url"}, {"image_url", {{"url", image_url(*part.image)}}}});
+    }
   }
   json body = {{"model", sampling.model},
                {"messages", json::array({{{"role", "user"}, {"content", std::move(content)}}})},
@@ -85,7 +115,23 @@ std::string build_chat_body(const Sampling& sampling, const Request& request) {
                                  {"schema", json::parse(request.schema_json)},
                                  {"strict", true}}}};
   }
-  return body.dump();
+  const std::string skeleton = body.dump();
+  if (spliced.empty()) return skeleton;
+  size_t total = skeleton.size();
+  for (const auto* img : spliced) total += img->size() + kJpegDataPrefix.size();
+  std::string out;
+  out.reserve(total);
+  size_t from = 0;
+  for (size_t k = 0; k < spliced.size(); ++k) {
+    const std::string mark = "\"url\":\"" + slot_name(k) + "\"";
+    const size_t at = skeleton.find(mark, from);
+    out.append(skeleton, from, at - from).append("\"url\":\"");
+    if (spliced[k]->rfind("data:", 0) != 0) out.append(kJpegDataPrefix);
+    out.append(*spliced[k]).append("\"");
+    from = at + mark.size();
+  }
+  out.append(skeleton, from, std::string::npos);
+  return out;
 }
 
 }  // namespace covlm::vlm

@@ -51,7 +51,8 @@ ClientConfig validated(ClientConfig c) {
   auto fail = [](const std::string& why) { throw std::invalid_argument("vlm client: " + why); };
   if (c.model.empty()) fail("model is empty");
   if (c.max_in_flight < 1) fail("max_in_flight must be >= 1");
-  if (c.max_in_flight_per_endpoint < 1) fail("max_in_flight_per_endpoint must be >= 1");
+  if (c.max_in_flight_per_endpoint < 0) fail("max_in_flight_per_endpoint must be >= 0 (0: the total cap only)");
+  if (c.max_in_flight_per_endpoint == 0) c.max_in_flight_per_endpoint = c.max_in_flight;
   if (!(c.connect_timeout_s > 0) || !(c.total_timeout_s > 0)) fail("timeouts must be > 0");
   if (c.max_retries < 0 || c.max_bad_response_retries < 0) fail("retry counts must be >= 0");
   if (!(c.backoff_base_s >= 0) || !(c.backoff_cap_s >= 0) || !(c.retry_after_cap_s >= 0))

@@ -21,7 +21,7 @@ struct ClientConfig {
   std::string model;                                            // served model name
   std::string api_key_env;  // NAME of the variable holding the key; "" = no Authorization
   int max_in_flight = 8;    // requests in flight, all endpoints together
-  int max_in_flight_per_endpoint = 8;
+  int max_in_flight_per_endpoint = 0;  // 0: only the total cap applies
   double connect_timeout_s = 10;
   double total_timeout_s = 600;      // one attempt, connect to last byte
   int max_retries = 5;               // retries after the first attempt, for any retryable failure

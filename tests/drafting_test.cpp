@@ -1,0 +1,570 @@
+// The drafts stage end to end: a generated tree, the rule stages, then drafting against a real
+// HTTP server on 127.0.0.1 that plays a model (answers from the prompt, corrects itself when the
+// retry prompt quotes the recomputed answer) and is told per test how to misbehave; and the
+// offline drafter. The kill test runs the covlm binary and kills it mid-run.
+// The project headers (Eigen among them) come before httplib: its <resolv.h> defines a macro
+// `_res` that Eigen uses as a parameter name.
+#include "builder/build.h"
+#include "builder/drafts/drafting.h"
+#include "db/drafts_db.h"
+#include "db/request_cache.h"
+#include "db/stats.h"
+#include "db/work_db.h"
+#include "tests/fixtures.h"
+
+#include <gtest/gtest.h>
+#include <httplib.h>
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <chrono>
+#include <fstream>
+#include <functional>
+#include <map>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <regex>
+#include <set>
+#include <sstream>
+#include <thread>
+
+
+namespace covlm {
+namespace {
+namespace fs = std::filesystem;
+using nlohmann::json;
+using namespace std::chrono_literals;
+
+// What the model-playing server sees of one request.
+struct Seen {
+  std::string schema;  // response_format.json_schema.name
+  std::string text;    // all text parts, joined
+  std::string auth;    // Authorization header
+  int n = 0;           // 1-based arrival number
+};
+
+struct Reply {
+  int status = 200;
+  std::string body;  // full HTTP body; empty: a chat completion around `content`
+  std::string content;
+  std::string finish_reason = "stop";
+  bool drop = false;  // close the connection without answering
+};
+
+// An answer that passes every check: no object ids in the free text, the recomputed answer when
+// the retry prompt quotes it.
+std::string good_content(const Seen& s) {
+  if (s.schema == "covlm_l2_scene_description")
+    return json{{"ego_view", "A signalised intersection in daylight; traffic moves through it."},
+                {"roadside_view", "The pole camera overlooks all four arms of the intersection."},
+                {"complementary_observations", "The roadside view shows road users beyond the ego's view."}}
+        .dump();
+  if (s.schema == "covlm_l4_rationale")
+    return json{{"scene_overview", "Clear weather, dry road, moderate traffic."},
+                {"critical_objects_v2x", "The nearest road users are tracked from both views."},
+                {"decision_reasoning", "The ego keeps a safe gap; the roadside view adds context only."},
+                {"trajectory_grounded_infra_role", "context_only"}}
+        .dump();
+  static const std::regex kGive("the records give \\\\?\"([^\"\\\\]*)\\\\?\"");
+  std::smatch m;
+  std::string answer = "Continue";
+  if (std::regex_search(s.text, m, kGive)) answer = m[1];
+  return json{{"answer", answer}, {"reason", "The records and the images support this answer."}}.dump();
+}
+
+class ModelServer {
+ public:
+  using Script = std::function<Reply(const Seen&)>;
+  explicit ModelServer(Script script = {}) : script_(std::move(script)) {
+    server_.new_task_queue = [] { return new httplib::ThreadPool(16); };
+    server_.set_tcp_nodelay(true);
+    server_.Post("/v1/chat/completions", [this](const httplib::Request& req, httplib::Response& res) { handle(req, res); });
+    port_ = server_.bind_to_any_port("127.0.0.1");
+    thread_ = std::thread([this] { server_.listen_after_bind(); });
+    while (!server_.is_running()) std::this_thread::sleep_for(1ms);
+  }
+  ~ModelServer() {
+    server_.stop();
+    thread_.join();
+  }
+  std::string url() const { return "http://127.0.0.1:" + std::to_string(port_); }
+  int requests() const { return n_; }
+  std::vector<Seen> seen() const {
+    std::lock_guard<std::mutex> l(m_);
+    return seen_;
+  }
+  void set_script(Script s) {
+    std::lock_guard<std::mutex> l(m_);
+    script_ = std::move(s);
+  }
+
+ private:
+  void handle(const httplib::Request& req, httplib::Response& res) {
+    Seen s;
+    s.n = ++n_;
+    const json body = json::parse(req.body, nullptr, false);
+    if (body.is_object()) {
+      s.schema = body["response_format"]["json_schema"].value("name", "");
+      for (const auto& p : body["messages"][0]["content"])
+        if (p.value("type", "") == "text") s.text += p.value("text", "") + "\n";
+    }
+    s.auth = req.get_header_value("Authorization");
+    Script script;
+    {
+      std::lock_guard<std::mutex> l(m_);
+      seen_.push_back(s);
+      script = script_;
+    }
+    Reply r = script ? script(s) : Reply{};
+    if (r.drop) {
+      // Promise a long body, send a piece, give up: the connection closes mid-response.
+      const std::string piece = R"({"choices":[{"message":{"content":")";
+      res.set_content_provider(piece.size() * 10, "application/json", [piece](size_t, size_t, httplib::DataSink& sink) {
+        sink.write(piece.data(), piece.size());
+        return false;
+      });
+      return;
+    }
+    if (r.body.empty()) {
+      if (r.content.empty()) r.content = good_content(s);
+      r.body = json{{"id", "x"},
+                    {"object", "chat.completion"},
+                    {"model", "served-qwen3-vl"},
+                    {"choices", {{{"index", 0}, {"message", {{"role", "assistant"}, {"content", r.content}}},
+                                  {"finish_reason", r.finish_reason}}}},
+                    {"usage", {{"prompt_tokens", 900}, {"completion_tokens", 60}}}}
+                   .dump();
+    }
+    res.status = r.status;
+    res.set_content(r.body, "application/json");
+  }
+
+  Script script_;
+  httplib::Server server_;
+  int port_ = 0;
+  std::thread thread_;
+  std::atomic<int> n_{0};
+  mutable std::mutex m_;
+  std::vector<Seen> seen_;
+};
+
+synth::SynthOptions small_tree() {
+  synth::SynthOptions o;
+  o.seed = 11;
+  o.sequences = 2;
+  o.frames = 40;
+  o.width = 640;
+  o.height = 384;
+  o.images = synth::ImageMode::KeyFrames;
+  return o;
+}
+
+// A work database with the rule stages built, copied fresh for each test.
+fs::path rule_db(const std::string& name) {
+  static fs::path built;
+  const fs::path tree = testing::generated_tree("drafting", small_tree()) / "V2X-Seq-SPD";
+  if (built.empty()) {
+    built = testing::temp_dir("drafting-rules") / "rules.db";
+    BuildOptions b;
+    b.spd_root = tree;
+    b.work_db = built;
+    b.log = nullptr;
+    run_build(b);
+  }
+  const fs::path out = testing::temp_dir("drafting-" + name) / "work.db";
+  fs::copy_file(built, out);
+  return out;
+}
+
+fs::path tree_root() { return testing::generated_tree("drafting", small_tree()) / "V2X-Seq-SPD"; }
+
+DraftOptions http_options(const fs::path& db, const ModelServer& server) {
+  DraftOptions d;
+  d.spd_root = tree_root();
+  d.work_db = db;
+  d.drafter = "http";
+  d.client.base_urls = {server.url()};
+  d.client.model = "Qwen/Qwen3-VL-32B-Instruct";
+  d.client.max_in_flight = 8;
+  d.client.backoff_base_s = 0.01;
+  d.client.backoff_cap_s = 0.05;
+  d.client.total_timeout_s = 10;
+  d.image_pixel_budget = 128 * 1024;
+  d.log = nullptr;
+  return d;
+}
+
+int64_t count(db::WorkDb& w, const std::string& sql) {
+  db::Statement s(w.conn(), sql);
+  return s.step() ? s.int64(0) : -1;
+}
+
+TEST(Drafting, OverHttpDraftsEveryLayerWithProvenanceAndReasksRuleContradictions) {
+  const fs::path dbp = rule_db("http");
+  ModelServer server;
+  const DraftReport r = run_drafts(http_options(dbp, server));
+  db::WorkDb w(dbp);
+  const int64_t frames = count(w, "SELECT COUNT(*) FROM frames");
+  const int64_t cp = count(w, "SELECT COUNT(*) FROM frames WHERE complete_horizon = 1");
+  ASSERT_GT(frames, 8);
+  ASSERT_GT(cp, 0);
+  EXPECT_EQ(r.items, frames * 17 + cp);
+  EXPECT_EQ(r.drafted, r.items);
+  EXPECT_EQ(r.passed, r.items);
+  EXPECT_EQ(r.no_draft, 0);
+  EXPECT_EQ(count(w, "SELECT COUNT(*) FROM item_versions"), r.items);
+  // The model's first answer to a rule-computed template ("Continue") disagrees with the
+  // recomputed one; the retry quotes it and the second answer agrees.
+  EXPECT_GE(r.reasks, frames * 7);
+  EXPECT_EQ(r.requests_sent, r.items + r.reasks);
+  EXPECT_EQ(server.requests(), r.requests_sent);
+  EXPECT_EQ(count(w, "SELECT COUNT(*) FROM item_versions v JOIN items i USING(item_id) WHERE i.layer = 'L3' "
+                     "AND i.template_id = 'relative_distance_2' AND v.attempts = 2"),
+            frames);
+  // Each frame's two images are encoded once for its 17 or 18 requests.
+  EXPECT_EQ(r.image_encodings, static_cast<size_t>(2 * frames));
+
+  const auto v = db::current_version(w.conn(), db::item_id_for(w.frames()[0].sample_id, "L3", "relative_distance_2"));
+  ASSERT_TRUE(v);
+  EXPECT_EQ(v->drafter, "http");
+  EXPECT_EQ(v->model, "Qwen/Qwen3-VL-32B-Instruct");
+  EXPECT_EQ(v->server_model, "served-qwen3-vl");
+  EXPECT_EQ(v->prompt_sha256.size(), 64u);
+  EXPECT_EQ(v->request_key.size(), 64u);
+  const json params = json::parse(v->params_json);
+  EXPECT_EQ(params["temperature"], 0.0);
+  EXPECT_EQ(params["image_pixel_budget"], 128 * 1024);
+  const json images = json::parse(v->image_hashes_json);
+  ASSERT_EQ(images.size(), 2u);
+  EXPECT_EQ(images[0]["source_sha256"].get<std::string>().size(), 64u);
+  const json a = json::parse(v->content_json);
+  EXPECT_EQ(a["answer"], a["drafted_answer"]);
+  EXPECT_EQ(a["answer_source"], "rule");
+  const auto att = db::attempts(w.conn(), v->item_id);
+  ASSERT_EQ(att.size(), 2u);
+  EXPECT_EQ(att[0].status, "failed_checks");
+  EXPECT_NE(att[0].failures_json.find("rule_answer"), std::string::npos);
+  // The retry prompt stated the failure.
+  bool stated = false;
+  for (const auto& s : server.seen()) stated |= s.text.find("failed the annotation checks") != std::string::npos;
+  EXPECT_TRUE(stated);
+
+  // Stats count each check per layer.
+  const auto st = db::rule_layer_stats(w);
+  EXPECT_EQ(st["drafts"]["checks"]["schema"]["L2"]["passed"], frames);
+  EXPECT_EQ(st["drafts"]["checks"]["rule_answer"]["L3"]["checked"], frames * 8);
+  EXPECT_EQ(st["drafts"]["layers"]["L4"]["drafted"], cp);
+}
+
+TEST(Drafting, RerunAsksNothingCachedAndRefreshAsksAgain) {
+  const fs::path dbp = rule_db("cache");
+  ModelServer server;
+  DraftOptions o = http_options(dbp, server);
+  o.layers = {"L2"};
+  const DraftReport first = run_drafts(o);
+  const int asked = server.requests();
+  ASSERT_EQ(first.drafted, first.items);
+  // Lost versions (say, a database restored from before the commit) are replayed from the cache.
+  {
+    db::WorkDb w(dbp);
+    w.conn().exec("DELETE FROM item_versions");
+  }
+  const DraftReport again = run_drafts(o);
+  EXPECT_EQ(server.requests(), asked);
+  EXPECT_EQ(again.cache_hits, first.items);
+  EXPECT_EQ(again.drafted, first.items);
+  {
+    db::WorkDb w(dbp);
+    w.conn().exec("DELETE FROM item_versions");
+  }
+  o.refresh = true;
+  const DraftReport refreshed = run_drafts(o);
+  EXPECT_EQ(server.requests(), asked + static_cast<int>(first.items));
+  EXPECT_EQ(refreshed.cache_hits, 0);
+}
+
+TEST(Drafting, FailingDraftIsAskedAgainThenKeptWithItsFailures) {
+  const fs::path dbp = rule_db("failing");
+  ModelServer server([](const Seen& s) {
+    Reply r;
+    if (s.schema == "covlm_l2_scene_description")
+      r.content = json{{"ego_view", "Clear."}, {"roadside_view", "Wide."},
+                       {"complementary_observations", "Waypoints: [1.0, 2.0], [3.0, 4.5]"}}
+                      .dump();
+    return r;
+  });
+  DraftOptions o = http_options(dbp, server);
+  o.layers = {"L2"};
+  o.max_attempts = 3;
+  const DraftReport r = run_drafts(o);
+  EXPECT_EQ(r.kept_with_failures, r.items);
+  EXPECT_EQ(r.reasks, 2 * r.items);
+  EXPECT_EQ(server.requests(), 3 * r.items);
+  db::WorkDb w(dbp);
+  const auto v = db::current_version(w.conn(), db::item_id_for(w.frames()[0].sample_id, "L2"));
+  ASSERT_TRUE(v);
+  EXPECT_EQ(v->draft_status, "failed_checks");
+  EXPECT_EQ(v->attempts, 3);
+  std::set<std::string> failed;
+  for (const auto& c : v->checks)
+    if (!c.passed) failed.insert(c.check);
+  EXPECT_EQ(failed, (std::set<std::string>{"target_separation", "future_exclusion"}));
+  const auto seen = server.seen();
+  int with_failures = 0;
+  for (const auto& s : seen) with_failures += s.text.find("target_separation:") != std::string::npos;
+  EXPECT_EQ(with_failures, 2 * r.items);
+}
+
+TEST(Drafting, MalformedTruncatedAndSchemaBreakingAnswersAreAskedAgain) {
+  const fs::path dbp = rule_db("malformed");
+  std::atomic<int> k{0};
+  ModelServer server([&](const Seen& s) {
+    Reply r;
+    if (s.text.find("failed the annotation checks") != std::string::npos) return r;  // then a good answer
+    switch (k++ % 3) {
+      case 0: r.content = "Sure! Here is the description: the road is clear."; break;
+      case 1: r.content = "{\"ego_view\": \"The road"; r.finish_reason = "length"; break;
+      default: r.content = json{{"ego_view", 3}, {"extra", "x"}}.dump(); break;
+    }
+    return r;
+  });
+  DraftOptions o = http_options(dbp, server);
+  o.layers = {"L2"};
+  const DraftReport r = run_drafts(o);
+  EXPECT_EQ(r.passed, r.items);
+  EXPECT_EQ(r.reasks, r.items);
+  db::WorkDb w(dbp);
+  std::set<std::string> first_failures;
+  for (const auto& it : db::items(w.conn(), "L2")) {
+    const auto a = db::attempts(w.conn(), it.item_id);
+    ASSERT_EQ(a.size(), 2u);
+    first_failures.insert(a[0].failures_json);
+  }
+  EXPECT_EQ(db::cached_response_count(w.conn(), "truncated"), (r.items + 1) / 3);
+  const std::string all = [&] {
+    std::string s;
+    for (const auto& f : first_failures) s += f + "\n";
+    return s;
+  }();
+  EXPECT_NE(all.find("not a JSON object"), std::string::npos) << all;
+  EXPECT_NE(all.find("cut off"), std::string::npos) << all;
+  EXPECT_NE(all.find("is not a string"), std::string::npos) << all;
+}
+
+TEST(Drafting, ServerFaultsAreRetriedAndNothingIsLost) {
+  const fs::path dbp = rule_db("faults");
+  // Every request meets each fault once, in this order, before it is answered.
+  std::mutex m;
+  std::map<std::string, int> tries;
+  ModelServer server([&](const Seen& s) {
+    Reply r;
+    int k = 0;
+    {
+      std::lock_guard<std::mutex> l(m);
+      k = tries[s.text]++;
+    }
+    switch (k) {
+      case 0: r.status = 429; r.body = R"({"error":{"message":"rate limited","type":"RateLimit","code":429}})"; break;
+      case 1: r.status = 503; r.body = R"({"object":"error","message":"engine overloaded","code":503})"; break;
+      case 2: r.drop = true; break;
+      case 3: r.status = 200; r.body = "{not json"; break;
+      default: break;
+    }
+    return r;
+  });
+  DraftOptions o = http_options(dbp, server);
+  o.layers = {"L2", "L4"};
+  o.client.max_retries = 8;
+  o.client.max_bad_response_retries = 4;
+  const DraftReport r = run_drafts(o);
+  EXPECT_EQ(r.no_draft, 0);
+  EXPECT_EQ(r.drafted, r.items);
+  EXPECT_EQ(r.passed, r.items);
+  EXPECT_EQ(server.requests(), 5 * r.items);
+  for (const auto& [text, n] : tries) EXPECT_EQ(n, 5);
+  db::WorkDb w(dbp);
+  EXPECT_EQ(count(w, "SELECT COUNT(*) FROM request_cache WHERE status = 'ok' AND attempts = 5"), r.items);
+}
+
+TEST(Drafting, ContextLengthErrorIsRecordedNotRetriedAndARerunTakesItUp) {
+  const fs::path dbp = rule_db("context");
+  ModelServer server([](const Seen& s) {
+    Reply r;
+    if (s.schema == "covlm_l4_rationale") {
+      r.status = 400;
+      r.body = R"({"object":"error","message":"This model's maximum context length is 8192 tokens. However, you requested 9000 tokens.","type":"BadRequestError","code":400})";
+    }
+    return r;
+  });
+  DraftOptions o = http_options(dbp, server);
+  o.layers = {"L2", "L4"};
+  const DraftReport r = run_drafts(o);
+  db::WorkDb w(dbp);
+  const int64_t cp = count(w, "SELECT COUNT(*) FROM frames WHERE complete_horizon = 1");
+  EXPECT_EQ(r.no_draft, cp);
+  EXPECT_EQ(r.drafted, r.items - cp);
+  int l4_requests = 0;
+  for (const auto& s : server.seen()) l4_requests += s.schema == "covlm_l4_rationale";
+  EXPECT_EQ(l4_requests, cp);  // a 400 is not retried
+  const auto l4 = db::items(w.conn(), "L4");
+  ASSERT_FALSE(l4.empty());
+  const auto a = db::attempts(w.conn(), l4[0].item_id);
+  ASSERT_EQ(a.size(), 1u);
+  EXPECT_EQ(a[0].status, "http_error");
+  EXPECT_NE(a[0].failures_json.find("maximum context length"), std::string::npos);
+
+  server.set_script({});
+  const DraftReport again = run_drafts(o);
+  EXPECT_EQ(again.drafted, cp);
+  EXPECT_EQ(again.already_drafted, r.items - cp);
+  EXPECT_EQ(count(w, "SELECT COUNT(*) FROM item_versions v JOIN items i USING(item_id) WHERE layer = 'L4'"), cp);
+}
+
+TEST(Drafting, OfflineDrafterIsDeterministicPassesTheChecksAndSaysSo) {
+  const fs::path a = rule_db("offline-a"), b = rule_db("offline-b");
+  DraftOptions o;
+  o.drafter = "offline";
+  o.log = nullptr;
+  o.work_db = a;
+  const DraftReport r = run_drafts(o);
+  o.work_db = b;
+  run_drafts(o);
+  EXPECT_EQ(r.drafted, r.items);
+  EXPECT_EQ(r.passed, r.items);
+  EXPECT_EQ(r.requests_sent, 0);
+  db::WorkDb wa(a), wb(b);
+  const auto va = db::current_versions(wa.conn()), vb = db::current_versions(wb.conn());
+  ASSERT_EQ(va.size(), vb.size());
+  for (size_t i = 0; i < va.size(); ++i) {
+    EXPECT_EQ(va[i].content_json, vb[i].content_json);
+    EXPECT_EQ(va[i].drafter, "offline");
+    EXPECT_EQ(va[i].origin, "offline");
+  }
+  EXPECT_EQ(wa.meta("drafter"), "offline");
+  // The L4 rationales name critical objects with their released ids and the role.
+  const auto l4 = db::current_versions(wa.conn(), "L4");
+  ASSERT_FALSE(l4.empty());
+  const json j = json::parse(l4[0].content_json);
+  EXPECT_TRUE(j.contains("trajectory_grounded_infra_role"));
+  // The checks stage agrees with what drafting recorded.
+  const CheckStageReport c = run_check_stage(o);
+  EXPECT_EQ(c.versions, r.items);
+  EXPECT_EQ(c.changed, 0);
+}
+
+TEST(Drafting, ChecksStageFlagsAnEditedVersion) {
+  const fs::path dbp = rule_db("recheck");
+  DraftOptions o;
+  o.drafter = "offline";
+  o.log = nullptr;
+  o.work_db = dbp;
+  run_drafts(o);
+  db::WorkDb w(dbp);
+  const std::string id = db::item_id_for(w.frames()[0].sample_id, "L2");
+  w.conn().exec("UPDATE item_versions SET content = json_set(content, '$.ego_view', '[E99] ahead. Command: STOP') "
+                "WHERE item_id = '" + id + "'");
+  const CheckStageReport c = run_check_stage(o);
+  EXPECT_EQ(c.changed, 1);
+  const auto v = db::current_version(w.conn(), id);
+  EXPECT_EQ(v->draft_status, "failed_checks");
+}
+
+std::string slurp(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+// covlm build as a child process; returns its exit status. Output goes to `log`.
+pid_t spawn_covlm(const std::vector<std::string>& args, const fs::path& log, const std::string& env_key = "") {
+  const pid_t pid = fork();
+  if (pid == 0) {
+    const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+    dup2(fd, 1);
+    dup2(fd, 2);
+    if (!env_key.empty()) setenv("COVLM_TEST_API_KEY", env_key.c_str(), 1);
+    std::vector<char*> argv{const_cast<char*>(COVLM_BINARY)};
+    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    execv(COVLM_BINARY, argv.data());
+    _exit(127);
+  }
+  return pid;
+}
+
+int wait_exit(pid_t pid) {
+  int st = 0;
+  waitpid(pid, &st, 0);
+  return WIFEXITED(st) ? WEXITSTATUS(st) : 128 + WTERMSIG(st);
+}
+
+TEST(Drafting, KilledRunResumesWithNoDuplicateAndNoLostDraft) {
+  const fs::path dbp = rule_db("kill");
+  ModelServer server([](const Seen&) {
+    std::this_thread::sleep_for(10ms);
+    return Reply{};
+  });
+  const fs::path log = dbp.parent_path() / "log.txt";
+  const std::vector<std::string> args = {"build", "--work", dbp.string(), "--spd", tree_root().string(),
+                                         "--stages", "drafts", "--drafter", "http", "--vlm-url", server.url(),
+                                         "--model", "m", "--max-in-flight", "4", "--image-budget", "131072"};
+  const pid_t pid = spawn_covlm(args, log);
+  while (server.requests() < 60) std::this_thread::sleep_for(2ms);
+  kill(pid, SIGKILL);
+  EXPECT_EQ(wait_exit(pid), 128 + SIGKILL);
+  const int before = server.requests();
+  int64_t kept = 0;
+  {
+    db::WorkDb w(dbp);
+    kept = count(w, "SELECT COUNT(*) FROM item_versions");
+  }
+  EXPECT_GT(kept, 10);
+  EXPECT_EQ(wait_exit(spawn_covlm(args, log)), 0) << slurp(log);
+  db::WorkDb w(dbp);
+  const int64_t items = count(w, "SELECT COUNT(*) FROM items");
+  EXPECT_EQ(count(w, "SELECT COUNT(*) FROM item_versions"), items);
+  EXPECT_EQ(count(w, "SELECT COUNT(DISTINCT item_id) FROM item_versions"), items);
+  // What was answered and committed before the kill is never asked again: only the requests in
+  // flight at the kill (at most 4) are repeated.
+  std::map<std::string, int> asked;
+  for (const auto& s : server.seen()) ++asked[s.text];
+  int repeated = 0;
+  for (const auto& [text, n] : asked) repeated += n - 1;
+  EXPECT_LE(repeated, 4);
+  EXPECT_GT(server.requests(), before);
+}
+
+TEST(Drafting, ApiKeyNeverReachesLogsDatabaseOrOutputs) {
+  const fs::path dbp = rule_db("key");
+  const std::string secret = "sk-covlm-test-7f3a9b1c";
+  // The server rejects its first request quoting the header it got, as some proxies do.
+  std::atomic<bool> failed_once{false};
+  ModelServer server([&](const Seen& s) {
+    Reply r;
+    if (!failed_once.exchange(true)) {
+      r.status = 503;
+      r.body = json{{"error", {{"message", "upstream rejected " + s.auth}, {"code", 503}}}}.dump();
+    }
+    return r;
+  });
+  const fs::path log = dbp.parent_path() / "log.txt";
+  const std::vector<std::string> args = {"build", "--work", dbp.string(), "--spd", tree_root().string(),
+                                         "--stages", "drafts,checks", "--drafter", "http", "--vlm-url", server.url(),
+                                         "--model", "m", "--api-key-env", "COVLM_TEST_API_KEY", "--layers", "L2",
+                                         "--retries", "2"};
+  EXPECT_EQ(wait_exit(spawn_covlm(args, log, secret)), 0) << slurp(log);
+  bool sent = false;
+  for (const auto& s : server.seen()) sent |= s.auth == "Bearer " + secret;
+  EXPECT_TRUE(sent);  // the key did reach the server
+  EXPECT_NE(slurp(log).find("upstream rejected"), std::string::npos);  // the failure was logged...
+  EXPECT_EQ(slurp(log).find(secret), std::string::npos);                // ...without the key
+  for (const auto& e : fs::directory_iterator(dbp.parent_path()))
+    EXPECT_EQ(slurp(e.path()).find(secret), std::string::npos) << e.path();
+}
+
+}  // namespace
+}  // namespace covlm

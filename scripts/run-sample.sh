@@ -11,7 +11,7 @@ covlm=./build/covlm
 $covlm synth --out "$out" --seed 7 --sequences 4 --frames 120 --images keyframes --force
 $covlm inspect --spd "$out/V2X-Seq-SPD"
 rm -f "$out/work.db" "$out/work.db-wal" "$out/work.db-shm"
-$covlm build --spd "$out/V2X-Seq-SPD" --work "$out/work.db"
+$covlm build --spd "$out/V2X-Seq-SPD" --work "$out/work.db" --drafter offline
 $covlm stats --work "$out/work.db"
 $covlm export --work "$out/work.db" --out "$out/release" --layers L1
 echo "sample tree:   $out/V2X-Seq-SPD (ground truth beside it: $out/ground-truth)"

@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include "db/drafts_db.h"
 #include "db/request_cache.h"
 #include "db/work_db.h"
 #include "tests/fixtures.h"
@@ -14,18 +15,66 @@ TEST(WorkDb, CreatesSchemaAndRefusesANewerOne) {
   EXPECT_THROW(WorkDb db(path), SqliteError);
 }
 
-TEST(WorkDb, MigratesVersionOneToTheRequestCache) {
+TEST(WorkDb, MigratesVersionOneToTheRequestCacheAndTheDrafts) {
   const auto path = testing::temp_dir("db-migrate") / "work.db";
   {
     WorkDb db(path);
     db.set_meta("k", "v");
-    db.conn().exec("DROP TABLE request_cache");
+    db.conn().exec("DROP TABLE request_cache; DROP TABLE draft_attempts; DROP TABLE check_results; "
+                   "DROP TABLE item_versions; DROP TABLE items;");
     db.conn().set_user_version(1);
   }
   WorkDb db(path);
-  EXPECT_EQ(db.conn().user_version(), 2);
+  EXPECT_EQ(db.conn().user_version(), 3);
   EXPECT_EQ(db.meta("k"), "v");
   EXPECT_EQ(cached_response_count(db.conn()), 0);
+  EXPECT_TRUE(items(db.conn()).empty());
+}
+
+TEST(WorkDb, MigratesVersionTwoToTheDrafts) {
+  const auto path = testing::temp_dir("db-migrate-2") / "work.db";
+  {
+    WorkDb db(path);
+    db.conn().exec("DROP TABLE draft_attempts; DROP TABLE check_results; DROP TABLE item_versions; DROP TABLE items;");
+    db.conn().set_user_version(2);
+  }
+  WorkDb db(path);
+  EXPECT_EQ(db.conn().user_version(), 3);
+  EXPECT_TRUE(current_versions(db.conn()).empty());
+}
+
+TEST(DraftsDb, VersionsAreAppendOnlyAndTheLatestIsCurrent) {
+  const auto path = testing::temp_dir("db-versions") / "work.db";
+  WorkDb db(path);
+  FrameRecord f;
+  f.sample_id = "val_000001";
+  f.split = "val";
+  f.sequence_id = "0001";
+  db.replace_frames("0001", {f});
+  upsert_items(db.conn(), {{"val_000001.L2", "L2", "val_000001", "", 0}});
+  EXPECT_EQ(undrafted_item_ids(db.conn(), "L2"), std::vector<std::string>{"val_000001.L2"});
+  ItemVersion v;
+  v.item_id = "val_000001.L2";
+  v.version_no = 1;
+  v.origin = "drafted";
+  v.content_json = R"({"ego_view":"a"})";
+  v.draft_status = "passed";
+  v.checks = {{"schema", true, {}}, {"direction", false, {"'left' about [E1]"}}};
+  ASSERT_TRUE(insert_version(db.conn(), v));
+  EXPECT_FALSE(insert_version(db.conn(), v));  // the same version number twice: refused
+  v.version_no = 2;
+  v.origin = "corrected";
+  v.content_json = R"({"ego_view":"b"})";
+  ASSERT_TRUE(insert_version(db.conn(), v));
+  const auto cur = current_version(db.conn(), "val_000001.L2");
+  ASSERT_TRUE(cur);
+  EXPECT_EQ(cur->version_no, 2);
+  EXPECT_EQ(cur->origin, "corrected");
+  ASSERT_EQ(cur->checks.size(), 2u);
+  EXPECT_FALSE(cur->checks[1].passed);
+  EXPECT_EQ(cur->checks[1].messages[0], "'left' about [E1]");
+  EXPECT_EQ(current_versions(db.conn()).size(), 1u);
+  EXPECT_TRUE(undrafted_item_ids(db.conn(), "L2").empty());
 }
 
 TEST(WorkDb, MetaAndStageProgress) {

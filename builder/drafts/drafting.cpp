@@ -66,14 +66,14 @@ struct FrameImages {
   std::string error;
 };
 
-// Encodes the images of upcoming frames on a thread of its own, a bounded distance ahead of the
+// Encodes the images of upcoming frames on worker threads, a bounded distance ahead of the
 // dispatcher, so the event loop never waits for JPEG work it could have overlapped.
 class ImagePrefetcher {
  public:
   ImagePrefetcher(vlm::ImageCache& cache, std::vector<std::pair<std::filesystem::path, std::filesystem::path>> paths,
-                  int64_t budget, size_t ahead)
+                  int64_t budget, size_t ahead, int threads)
       : cache_(cache), paths_(std::move(paths)), budget_(budget), ahead_(ahead), done_(paths_.size()) {
-    thread_ = std::thread([this] { work(); });
+    for (int t = 0; t < std::max(1, threads); ++t) workers_.emplace_back([this] { work(); });
   }
   ~ImagePrefetcher() {
     {
@@ -81,11 +81,20 @@ class ImagePrefetcher {
       stop_ = true;
     }
     cv_.notify_all();
-    thread_.join();
+    for (auto& w : workers_) w.join();
+  }
+  // Whether take(i) would return at once; asking also lets the encoders run ahead of i.
+  bool ready(size_t i) {
+    std::lock_guard<std::mutex> l(m_);
+    if (wanted_ < i) {
+      wanted_ = i;
+      cv_.notify_all();
+    }
+    return done_[i].has_value();
   }
   FrameImages take(size_t i) {
     std::unique_lock<std::mutex> l(m_);
-    taken_ = std::max(taken_, i + 1);
+    wanted_ = std::max(wanted_, i);
     cv_.notify_all();
     cv_.wait(l, [&] { return done_[i].has_value(); });
     FrameImages out = std::move(*done_[i]);
@@ -95,11 +104,13 @@ class ImagePrefetcher {
 
  private:
   void work() {
-    for (size_t i = 0; i < paths_.size(); ++i) {
+    while (true) {
+      size_t i = 0;
       {
         std::unique_lock<std::mutex> l(m_);
-        cv_.wait(l, [&] { return stop_ || i < taken_ + ahead_; });
+        cv_.wait(l, [&] { return stop_ || (next_ < paths_.size() && next_ <= wanted_ + ahead_); });
         if (stop_) return;
+        i = next_++;
       }
       FrameImages fi;
       try {
@@ -119,11 +130,11 @@ class ImagePrefetcher {
   int64_t budget_;
   size_t ahead_;
   std::vector<std::optional<FrameImages>> done_;
-  size_t taken_ = 0;
+  size_t wanted_ = 0, next_ = 0;
   bool stop_ = false;
   std::mutex m_;
   std::condition_variable cv_;
-  std::thread thread_;
+  std::vector<std::thread> workers_;
 };
 
 struct FrameWork {
@@ -205,13 +216,17 @@ class Drafter {
         paths.emplace_back(o_.spd_root / f.ego_image,
                            f.roadside_present && !f.infra_image.empty() ? o_.spd_root / f.infra_image : "");
       }
-      prefetch = std::make_unique<ImagePrefetcher>(cache_, std::move(paths), o_.image_pixel_budget, 4);
+      const int threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+      prefetch = std::make_unique<ImagePrefetcher>(cache_, std::move(paths), o_.image_pixel_budget, 16, threads);
     }
 
     const size_t queue_target = http_ ? static_cast<size_t>(std::max(2 * o_.client.max_in_flight, 4)) : 1;
     size_t next = 0;
     while (true) {
-      while (next < todo.size() && (!http_ || client_->pending() < queue_target) && !limit_reached()) {
+      // A frame whose images are still being encoded waits, unless there is nothing else to do:
+      // blocking here would stop the event loop with requests in flight.
+      while (next < todo.size() && (!http_ || client_->pending() < queue_target) && !limit_reached() &&
+             (!prefetch || client_->pending() == 0 || prefetch->ready(next))) {
         activate(frames[todo[next].first], std::move(todo[next].second), prefetch ? prefetch->take(next) : FrameImages{});
         ++next;
       }

@@ -34,8 +34,11 @@ pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 configure_file(cli/version.h.in ${CMAKE_BINARY_DIR}/generated/covlm/version.h @ONLY)
 
 # One library per top-level module; data flows builder -> db -> review -> exports.
-file(GLOB_RECURSE COVLM_BUILDER_SOURCES CONFIGURE_DEPENDS builder/*.cpp db/*.cpp exports/*.cpp)
+file(GLOB_RECURSE COVLM_BUILDER_SOURCES CONFIGURE_DEPENDS builder/*.cpp db/*.cpp exports/*.cpp eval/*.cpp
+     review/*.cpp)
 list(FILTER COVLM_BUILDER_SOURCES EXCLUDE REGEX "_test\\.cpp$")
+# The sheet renderer and the review window need a GL stack; they are a library of their own.
+list(FILTER COVLM_BUILDER_SOURCES EXCLUDE REGEX "/review/(sheet|window)/")
 add_library(covlm_core STATIC ${COVLM_BUILDER_SOURCES})
 target_include_directories(covlm_core PUBLIC ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR}/generated)
 target_compile_options(covlm_core PRIVATE ${COVLM_WARNINGS})
@@ -47,16 +50,27 @@ target_link_libraries(covlm_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_js
     simdjson::simdjson OpenSSL::Crypto SQLite::SQLite3 ${OpenCV_LIBS} Threads::Threads
     CURL::libcurl)
 
+# Review sheets: Dear ImGui's OpenGL3 backend (Debian builds it into libimgui for desktop GL)
+# on an EGL surfaceless context offscreen, or in a GLFW window.
+find_package(OpenGL REQUIRED COMPONENTS OpenGL EGL)
+pkg_check_modules(IMGUI REQUIRED IMPORTED_TARGET imgui)
+pkg_check_modules(GLFW REQUIRED IMPORTED_TARGET glfw3)
+file(GLOB_RECURSE COVLM_SHEET_SOURCES CONFIGURE_DEPENDS review/sheet/*.cpp review/window/*.cpp)
+add_library(covlm_sheet STATIC ${COVLM_SHEET_SOURCES})
+target_compile_options(covlm_sheet PRIVATE ${COVLM_WARNINGS})
+target_link_libraries(covlm_sheet PUBLIC covlm_core PkgConfig::IMGUI PkgConfig::GLFW
+    PRIVATE OpenGL::EGL OpenGL::OpenGL)
+
 file(GLOB COVLM_CLI_SOURCES CONFIGURE_DEPENDS cli/*.cpp)
 add_executable(covlm ${COVLM_CLI_SOURCES})
 target_compile_options(covlm PRIVATE ${COVLM_WARNINGS})
-target_link_libraries(covlm PRIVATE covlm_core CLI11::CLI11)
+target_link_libraries(covlm PRIVATE covlm_core covlm_sheet CLI11::CLI11)
 
 enable_testing()
 file(GLOB COVLM_TEST_SOURCES CONFIGURE_DEPENDS tests/*.cpp)
 add_executable(covlm_tests ${COVLM_TEST_SOURCES})
 target_compile_options(covlm_tests PRIVATE ${COVLM_WARNINGS})
-target_link_libraries(covlm_tests PRIVATE covlm_core GTest::gtest GTest::gtest_main
+target_link_libraries(covlm_tests PRIVATE covlm_core covlm_sheet GTest::gtest GTest::gtest_main
     PkgConfig::HTTPLIB)
 target_compile_definitions(covlm_tests PRIVATE
     COVLM_BINARY="$<TARGET_FILE:covlm>" COVLM_SHARED_DIR="${CMAKE_SOURCE_DIR}/../shared"
@@ -71,5 +85,5 @@ foreach(src ${COVLM_BENCH_SOURCES})
   add_executable(${name} ${src})
   target_compile_options(${name} PRIVATE ${COVLM_WARNINGS})
   # bench_vlm runs a loopback server, as the client tests do.
-  target_link_libraries(${name} PRIVATE covlm_core CLI11::CLI11 PkgConfig::HTTPLIB)
+  target_link_libraries(${name} PRIVATE covlm_core covlm_sheet CLI11::CLI11 PkgConfig::HTTPLIB)
 endforeach()

@@ -7,7 +7,8 @@ packages=(
   build-essential cmake pkg-config git
   libopencv-dev libeigen3-dev libsqlite3-dev sqlite3
   libimgui-dev libstb-dev libglfw3-dev
-  libegl-dev libegl-mesa0 libgl1-mesa-dri libgles-dev libgl-dev mesa-utils-bin
+  libegl-dev libegl-mesa0 libgl1-mesa-dri libgles-dev libgl-dev libopengl-dev mesa-utils-bin
+  xvfb xdotool xauth fonts-dejavu-core
   libcurl4-openssl-dev nlohmann-json3-dev libsimdjson-dev
   libgtest-dev libgmock-dev libcli11-dev libcpp-httplib-dev libssl-dev
 )

@@ -1,0 +1,413 @@
+#include "review/sheet/sheet.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+
+namespace covlm::review {
+namespace {
+
+constexpr ImU32 rgb(unsigned r, unsigned g, unsigned b) {
+  return (r << IM_COL32_R_SHIFT) | (g << IM_COL32_G_SHIFT) | (b << IM_COL32_B_SHIFT) |
+         (255u << IM_COL32_A_SHIFT);
+}
+
+// The paper's colours (covlm-bench.tex: bothGreen, egoBlue, infraOrange, benchRed, benchGreen).
+constexpr ImU32 kBothGreen = rgb(77, 175, 74);
+constexpr ImU32 kEgoBlue = rgb(55, 126, 184);
+constexpr ImU32 kInfraOrange = rgb(255, 127, 0);
+constexpr ImU32 kFailRed = rgb(192, 0, 0);
+constexpr ImU32 kPassGreen = rgb(0, 130, 60);  // benchGreen darkened to read as text on white
+constexpr ImU32 kPendingAmber = rgb(180, 110, 0);
+constexpr ImU32 kMuted = rgb(100, 106, 120);
+constexpr ImU32 kPanelBg = rgb(222, 224, 228);  // letterbox bars and the missing-image panel
+constexpr ImU32 kRule = rgb(200, 203, 208);
+
+// Layout constants, in pixels at the 16 px sheet font.
+constexpr float kMargin = 6;
+constexpr float kTitleH = 28;
+constexpr float kCaptionH = 22;
+constexpr float kFooterH = 24;
+constexpr float kBoxThickness = 2;
+
+ImVec4 to_vec4(ImU32 c) { return ImGui::ColorConvertU32ToFloat4(c); }
+
+void push_font(ImFont* font) { ImGui::PushFont(font ? font : ImGui::GetFont()); }
+
+void text_coloured(ImU32 colour, const std::string& s) {
+  ImGui::PushStyleColor(ImGuiCol_Text, to_vec4(colour));
+  ImGui::TextUnformatted(s.c_str(), s.c_str() + s.size());
+  ImGui::PopStyleColor();
+}
+
+void text_wrapped(const std::string& s) {
+  ImGui::PushTextWrapPos(0.0f);  // the window's (or table column's) right edge
+  ImGui::TextUnformatted(s.c_str(), s.c_str() + s.size());
+  ImGui::PopTextWrapPos();
+}
+
+void heading(const SheetTextures& t, const std::string& s) {
+  push_font(t.bold);
+  text_wrapped(s);
+  ImGui::PopFont();
+}
+
+ImU32 status_colour(const std::string& status) {
+  if (status == "pass") return kPassGreen;
+  if (status == "reject") return kFailRed;
+  return kPendingAmber;
+}
+
+// Black or white, whichever reads better on `bg`.
+ImU32 label_text_colour(ImU32 bg) {
+  const ImVec4 c = to_vec4(bg);
+  const float luminance = 0.299f * c.x + 0.587f * c.y + 0.114f * c.z;
+  return luminance > 0.55f ? rgb(20, 20, 20) : rgb(255, 255, 255);
+}
+
+void draw_boxes(ImDrawList& dl, const SheetRect& picture, const SheetTexture& tex,
+                const std::vector<SheetBox>& boxes) {
+  const float sx = picture.width() / static_cast<float>(tex.width);
+  const float sy = picture.height() / static_cast<float>(tex.height);
+  auto to_sheet = [&](cv::Point2f p) {
+    return ImVec2(picture.min.x + p.x * sx, picture.min.y + p.y * sy);
+  };
+  // Boxes partly outside the image stay inside its panel.
+  dl.PushClipRect(picture.min, picture.max, true);
+  std::vector<ImVec2> points;
+  for (const SheetBox& box : boxes) {
+    points.clear();
+    if (box.polygon.empty()) {
+      const cv::Rect2f& r = box.rect;
+      for (cv::Point2f p :
+           {r.tl(), cv::Point2f(r.x + r.width, r.y), r.br(), cv::Point2f(r.x, r.y + r.height)})
+        points.push_back(to_sheet(p));
+    } else {
+      for (cv::Point2f p : box.polygon) points.push_back(to_sheet(p));
+    }
+    if (points.size() < 2) continue;
+    const ImU32 colour = box_source_colour(box.source);
+    dl.AddPolyline(points.data(), static_cast<int>(points.size()), colour, ImDrawFlags_Closed,
+                   kBoxThickness);
+    if (box.label.empty()) continue;
+    ImVec2 lo = points[0];
+    for (const ImVec2& p : points) lo = ImVec2(std::min(lo.x, p.x), std::min(lo.y, p.y));
+    const ImVec2 text = ImGui::CalcTextSize(box.label.c_str());
+    const ImVec2 pad(3, 1);
+    const float tab_h = text.y + 2 * pad.y;
+    // The label sits on the box's top edge, inside the picture when the box touches its top.
+    ImVec2 tab(std::max(lo.x, picture.min.x), std::max(lo.y - tab_h, picture.min.y));
+    tab.x = std::min(tab.x, std::max(picture.min.x, picture.max.x - text.x - 2 * pad.x));
+    tab = ImVec2(std::floor(tab.x), std::floor(tab.y));
+    dl.AddRectFilled(tab, ImVec2(tab.x + text.x + 2 * pad.x, tab.y + tab_h), colour);
+    dl.AddText(ImVec2(tab.x + pad.x, tab.y + pad.y), label_text_colour(colour), box.label.c_str());
+  }
+  dl.PopClipRect();
+}
+
+void fill(ImDrawList& dl, float x0, float y0, float x1, float y1, ImU32 colour) {
+  if (x1 > x0 && y1 > y0) dl.AddRectFilled(ImVec2(x0, y0), ImVec2(x1, y1), colour);
+}
+
+// Covers `area` exactly once: the picture and the letterbox bars around it, never one over the
+// other (the software rasteriser pays for every covered pixel; see fill_background).
+void draw_image_panel(ImDrawList& dl, const SheetRect& area, const SheetTexture& tex,
+                      const std::vector<SheetBox>& boxes, const char* missing_text) {
+  if (tex.id == nullptr || tex.width <= 0 || tex.height <= 0) {
+    fill(dl, area.min.x, area.min.y, area.max.x, area.max.y, kPanelBg);
+    const ImVec2 t = ImGui::CalcTextSize(missing_text);
+    const ImVec2 at(std::floor(area.min.x + (area.width() - t.x) / 2),
+                    std::floor(area.min.y + (area.height() - t.y) / 2));
+    dl.AddText(at, kMuted, missing_text);
+    return;
+  }
+  const SheetRect p = letterbox(area, tex.width, tex.height);
+  fill(dl, area.min.x, area.min.y, area.max.x, p.min.y, kPanelBg);
+  fill(dl, area.min.x, p.max.y, area.max.x, area.max.y, kPanelBg);
+  fill(dl, area.min.x, p.min.y, p.min.x, p.max.y, kPanelBg);
+  fill(dl, p.max.x, p.min.y, area.max.x, p.max.y, kPanelBg);
+  dl.AddImage(tex.id, p.min, p.max);
+  draw_boxes(dl, p, tex, boxes);
+}
+
+// The window background everywhere but the two image panels, which paint themselves. Drawing
+// the usual full-window background under them would make llvmpipe shade and blend those
+// ~700k pixels twice, a third of an offscreen sheet's rasterising time.
+void fill_background(ImDrawList& dl, const SheetLayout& L, ImVec2 size) {
+  const ImU32 bg = ImGui::GetColorU32(ImGuiCol_WindowBg);
+  const float top = std::min(L.ego_area.min.y, L.roadside_area.min.y);
+  const float bottom = std::max(L.ego_area.max.y, L.roadside_area.max.y);
+  fill(dl, 0, 0, size.x, top, bg);
+  fill(dl, 0, bottom, size.x, size.y, bg);
+  fill(dl, 0, top, L.ego_area.min.x, bottom, bg);
+  fill(dl, L.ego_area.max.x, top, L.roadside_area.min.x, bottom, bg);
+  fill(dl, L.roadside_area.max.x, top, size.x, bottom, bg);
+}
+
+void draw_caption(const SheetRect& r, const char* name, const SheetImage& image) {
+  ImGui::SetCursorScreenPos(ImVec2(r.min.x, r.min.y + 2));
+  ImGui::TextUnformatted(name);
+  char size[48];
+  if (image.bgr.empty())
+    std::snprintf(size, sizeof size, "missing");
+  else
+    std::snprintf(size, sizeof size, "%d x %d", image.bgr.cols, image.bgr.rows);
+  ImGui::SameLine();
+  text_coloured(kMuted, size);
+}
+
+void draw_title(const SheetData& d, const SheetTextures& t, const SheetRect& r) {
+  ImGui::SetCursorScreenPos(ImVec2(r.min.x + kMargin, r.min.y + 5));
+  push_font(t.bold);
+  ImGui::TextUnformatted(d.item_id.empty() ? "(no item)" : d.item_id.c_str());
+  ImGui::PopFont();
+  if (!d.layer.empty()) {
+    ImGui::SameLine(0, 24);
+    text_coloured(kMuted, "layer");
+    ImGui::SameLine();
+    ImGui::TextUnformatted(d.layer.c_str());
+  }
+  if (!d.status.empty()) {
+    ImGui::SameLine(0, 24);
+    text_coloured(kMuted, "status");
+    ImGui::SameLine();
+    text_coloured(status_colour(d.status), d.status);
+  }
+  // Colour legend, right-aligned, so a sheet read on its own explains its boxes.
+  ImDrawList& dl = *ImGui::GetWindowDrawList();
+  const float swatch = 12, gap = 6, spacing = 16;
+  float x = r.max.x - kMargin;
+  const float text_y = r.min.y + 5;
+  for (BoxSource s : {BoxSource::InfraOnly, BoxSource::EgoOnly, BoxSource::Both}) {
+    const char* name = s == BoxSource::Both      ? "both"
+                       : s == BoxSource::EgoOnly ? "ego only"
+                                                 : "roadside only";
+    const float w = ImGui::CalcTextSize(name).x;
+    x -= w;
+    dl.AddText(ImVec2(x, text_y), ImGui::GetColorU32(ImGuiCol_Text), name);
+    x -= gap + swatch;
+    const float sy = std::floor(r.min.y + (r.height() - swatch) / 2);
+    dl.AddRectFilled(ImVec2(x, sy), ImVec2(x + swatch, sy + swatch), box_source_colour(s));
+    x -= spacing;
+  }
+  dl.AddLine(ImVec2(r.min.x, r.max.y - 0.5f), ImVec2(r.max.x, r.max.y - 0.5f), kRule);
+}
+
+void draw_text_panel(const SheetData& d, const SheetTextures& t, const SheetRect& r) {
+  ImGui::SetCursorScreenPos(r.min);
+  ImGui::BeginChild("##sheet_text", ImVec2(r.width(), r.height()), false);
+  bool first = true;
+  for (const SheetTextBlock& block : d.text) {
+    if (!first) ImGui::Spacing();
+    first = false;
+    if (!block.heading.empty()) heading(t, block.heading);
+    if (!block.body.empty()) text_wrapped(block.body);
+  }
+  ImGui::EndChild();
+}
+
+void draw_fields(const SheetData& d, const SheetTextures& t) {
+  heading(t, "Rule-computed fields");
+  if (!ImGui::BeginTable("##fields", 2, ImGuiTableFlags_BordersInnerH | ImGuiTableFlags_RowBg))
+    return;
+  // Explicit weights: stretch columns sized from their content would need a frame to measure.
+  ImGui::TableSetupColumn("key", ImGuiTableColumnFlags_WidthStretch, 1.0f);
+  ImGui::TableSetupColumn("value", ImGuiTableColumnFlags_WidthStretch, 2.0f);
+  for (const SheetField& f : d.fields) {
+    ImGui::TableNextRow();
+    ImGui::TableNextColumn();
+    ImGui::PushStyleColor(ImGuiCol_Text, to_vec4(kMuted));
+    text_wrapped(f.key);
+    ImGui::PopStyleColor();
+    ImGui::TableNextColumn();
+    text_wrapped(f.value);
+  }
+  ImGui::EndTable();
+}
+
+void draw_checks(const SheetData& d, const SheetTextures& t) {
+  size_t failed = 0;
+  for (const SheetCheck& c : d.checks) failed += c.passed ? 0 : 1;
+  char title[64];
+  std::snprintf(title, sizeof title, "Checks (%zu of %zu failed)", failed, d.checks.size());
+  heading(t, title);
+  for (const SheetCheck& c : d.checks) {
+    push_font(t.bold);
+    text_coloured(c.passed ? kPassGreen : kFailRed, c.passed ? "PASS" : "FAIL");
+    ImGui::PopFont();
+    ImGui::SameLine();
+    std::string line = c.name;
+    if (!c.message.empty()) line += ": " + c.message;
+    if (!c.passed) ImGui::PushStyleColor(ImGuiCol_Text, to_vec4(kFailRed));
+    text_wrapped(line);
+    if (!c.passed) ImGui::PopStyleColor();
+  }
+}
+
+void draw_objects(const SheetData& d, const SheetTextures& t) {
+  heading(t, "Object catalog");
+  constexpr ImGuiTableFlags flags =
+      ImGuiTableFlags_BordersInnerH | ImGuiTableFlags_RowBg | ImGuiTableFlags_NoSavedSettings;
+  if (!ImGui::BeginTable("##objects", 6, flags)) return;
+  const struct {
+    const char* name;
+    float weight;
+  } columns[] = {{"id", 1.4f},       {"category", 1.2f}, {"dist m", 0.8f},
+                 {"position", 1.1f}, {"source", 1.1f},   {"motion", 1.4f}};
+  for (const auto& c : columns)
+    ImGui::TableSetupColumn(c.name, ImGuiTableColumnFlags_WidthStretch, c.weight);
+  ImGui::TableHeadersRow();
+  for (const SheetObjectRow& o : d.objects) {
+    ImGui::TableNextRow();
+    ImGui::TableNextColumn();
+    ImGui::TextUnformatted(o.id.c_str());
+    ImGui::TableNextColumn();
+    ImGui::TextUnformatted(o.category.c_str());
+    ImGui::TableNextColumn();
+    char distance[32];
+    std::snprintf(distance, sizeof distance, "%.1f", o.distance_m);
+    ImGui::TextUnformatted(distance);
+    ImGui::TableNextColumn();
+    ImGui::TextUnformatted(o.position.c_str());
+    ImGui::TableNextColumn();
+    text_coloured(box_source_colour(o.source), box_source_name(o.source));
+    ImGui::TableNextColumn();
+    ImGui::TextUnformatted(o.motion.c_str());
+  }
+  ImGui::EndTable();
+}
+
+void draw_details_panel(const SheetData& d, const SheetTextures& t, const SheetRect& r) {
+  ImGui::SetCursorScreenPos(r.min);
+  ImGui::BeginChild("##sheet_details", ImVec2(r.width(), r.height()), false);
+  // Sections appear only when they have content, so an empty sheet has an empty panel.
+  bool first = true;
+  auto section = [&](bool present, void (*draw)(const SheetData&, const SheetTextures&)) {
+    if (!present) return;
+    if (!first) ImGui::Spacing();
+    first = false;
+    draw(d, t);
+  };
+  section(!d.fields.empty(), draw_fields);
+  section(!d.checks.empty(), draw_checks);
+  section(!d.objects.empty(), draw_objects);
+  ImGui::EndChild();
+}
+
+}  // namespace
+
+const char* box_source_name(BoxSource s) {
+  switch (s) {
+    case BoxSource::Both: return "both";
+    case BoxSource::EgoOnly: return "ego_only";
+    case BoxSource::InfraOnly: return "infra_only";
+  }
+  return "both";
+}
+
+ImU32 box_source_colour(BoxSource s) {
+  switch (s) {
+    case BoxSource::Both: return kBothGreen;
+    case BoxSource::EgoOnly: return kEgoBlue;
+    case BoxSource::InfraOnly: return kInfraOrange;
+  }
+  return kBothGreen;
+}
+
+SheetLayout sheet_layout(ImVec2 size) {
+  const float w = std::floor(size.x), h = std::floor(size.y);
+  SheetLayout L;
+  L.title = {{0, 0}, {w, kTitleH}};
+  L.footer = {{0, h - kFooterH}, {w, h}};
+  const float panel_w = std::floor((w - 3 * kMargin) / 2);
+  const float caption_y = kTitleH + 2;
+  const float image_y = caption_y + kCaptionH;
+  // 16:9 panels (both SPD cameras are 1920x1080), but never more than 55 % of the height so
+  // the annotation keeps room on short sheets.
+  const float panel_h = std::floor(std::min(panel_w * 9 / 16, h * 0.55f));
+  const float left = kMargin, right = w - kMargin - panel_w;
+  L.ego_caption = {{left, caption_y}, {left + panel_w, image_y}};
+  L.roadside_caption = {{right, caption_y}, {right + panel_w, image_y}};
+  L.ego_area = {{left, image_y}, {left + panel_w, image_y + panel_h}};
+  L.roadside_area = {{right, image_y}, {right + panel_w, image_y + panel_h}};
+  const float text_y = image_y + panel_h + kMargin;
+  const float text_bottom = std::max(text_y, L.footer.min.y - kMargin);
+  L.text_panel = {{left, text_y}, {left + panel_w, text_bottom}};
+  L.details_panel = {{right, text_y}, {right + panel_w, text_bottom}};
+  return L;
+}
+
+SheetRect letterbox(const SheetRect& area, int image_width, int image_height) {
+  if (image_width <= 0 || image_height <= 0) return area;
+  const float scale = std::min(area.width() / static_cast<float>(image_width),
+                               area.height() / static_cast<float>(image_height));
+  const float w = std::round(static_cast<float>(image_width) * scale);
+  const float h = std::round(static_cast<float>(image_height) * scale);
+  const float x = std::floor(area.min.x + (area.width() - w) / 2);
+  const float y = std::floor(area.min.y + (area.height() - h) / 2);
+  return {{x, y}, {x + w, y + h}};
+}
+
+void apply_sheet_style(ImGuiStyle& style) {
+  ImGui::StyleColorsLight(&style);
+  style.WindowRounding = style.ChildRounding = style.FrameRounding = 0;
+  style.ScrollbarRounding = style.GrabRounding = style.TabRounding = 0;
+  style.WindowBorderSize = style.ChildBorderSize = 0;
+  style.ItemSpacing = ImVec2(8, 3);
+  style.CellPadding = ImVec2(4, 2);
+  style.Colors[ImGuiCol_WindowBg] = to_vec4(rgb(250, 250, 250));
+  style.Colors[ImGuiCol_ChildBg] = ImVec4(0, 0, 0, 0);
+  style.Colors[ImGuiCol_Text] = to_vec4(rgb(25, 28, 34));
+  style.Colors[ImGuiCol_TableRowBgAlt] = to_vec4(rgb(238, 239, 241));  // paper: tableBandGray
+  style.Colors[ImGuiCol_TableHeaderBg] = to_vec4(rgb(226, 238, 249));  // paper: tableBandBlue
+}
+
+ImFont* add_sheet_fonts(ImFontAtlas& atlas) {
+  // Latin-1 plus general punctuation (dashes, quotes), arrows and the degree sign's block, which
+  // drafted text uses; everything else shows as '?'.
+  static const ImWchar ranges[] = {0x0020, 0x00FF, 0x2000, 0x206F, 0x2190, 0x21FF, 0};
+  const char* regular = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
+  const char* bold = "/usr/share/fonts/truetype/dejavu/DejaVuSans-Bold.ttf";
+  std::error_code ec;
+  // ImGui asserts on a missing font file, so look first.
+  if (!std::filesystem::exists(regular, ec)) {
+    atlas.AddFontDefault();
+    return nullptr;
+  }
+  atlas.AddFontFromFileTTF(regular, 16.0f, nullptr, ranges);
+  if (!std::filesystem::exists(bold, ec)) return nullptr;
+  return atlas.AddFontFromFileTTF(bold, 16.0f, nullptr, ranges);
+}
+
+void draw_sheet(const SheetData& data, const SheetTextures& textures, ImVec2 size) {
+  const SheetLayout L = sheet_layout(size);
+  ImGui::SetNextWindowPos(ImVec2(0, 0));
+  ImGui::SetNextWindowSize(size);
+  constexpr ImGuiWindowFlags flags =
+      ImGuiWindowFlags_NoDecoration | ImGuiWindowFlags_NoMove | ImGuiWindowFlags_NoSavedSettings |
+      ImGuiWindowFlags_NoBringToFrontOnFocus | ImGuiWindowFlags_NoNav |
+      ImGuiWindowFlags_NoScrollWithMouse | ImGuiWindowFlags_NoBackground;
+  ImGui::PushStyleVar(ImGuiStyleVar_WindowPadding, ImVec2(0, 0));
+  ImGui::Begin("##covlm_sheet", nullptr, flags);
+  ImGui::PopStyleVar();
+  ImDrawList& dl = *ImGui::GetWindowDrawList();
+  fill_background(dl, L, ImVec2(std::floor(size.x), std::floor(size.y)));
+
+  draw_title(data, textures, L.title);
+  draw_caption(L.ego_caption, "Ego view (vehicle camera)", data.ego);
+  draw_caption(L.roadside_caption, "Roadside view (infrastructure camera)", data.roadside);
+  draw_image_panel(dl, L.ego_area, textures.ego, data.ego.boxes, "ego image missing");
+  draw_image_panel(dl, L.roadside_area, textures.roadside, data.roadside.boxes,
+                   "roadside image missing");
+  draw_text_panel(data, textures, L.text_panel);
+  draw_details_panel(data, textures, L.details_panel);
+
+  dl.AddLine(ImVec2(L.footer.min.x, L.footer.min.y + 0.5f),
+             ImVec2(L.footer.max.x, L.footer.min.y + 0.5f), kRule);
+  ImGui::SetCursorScreenPos(ImVec2(L.footer.min.x + kMargin, L.footer.min.y + 4));
+  text_coloured(kMuted, data.footer);
+  ImGui::End();
+}
+
+}  // namespace covlm::review

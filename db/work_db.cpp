@@ -3,6 +3,7 @@
 #include <algorithm>
 
 #include "db/drafts_db.h"
+#include "db/review_db.h"
 
 namespace covlm::db {
 namespace {
@@ -138,6 +139,7 @@ void WorkDb::migrate() {
   if (v < 1) conn_.exec(kSchemaV1);
   if (v < 2) conn_.exec(kSchemaV2);
   if (v < 3) conn_.exec(drafts_schema_v3());
+  if (v < 4) conn_.exec(review_schema_v4());
   conn_.set_user_version(kSchemaVersion);
   tx.commit();
 }

@@ -25,7 +25,7 @@ TEST(WorkDb, MigratesVersionOneToTheRequestCacheAndTheDrafts) {
     db.conn().set_user_version(1);
   }
   WorkDb db(path);
-  EXPECT_EQ(db.conn().user_version(), 3);
+  EXPECT_EQ(db.conn().user_version(), kSchemaVersion);
   EXPECT_EQ(db.meta("k"), "v");
   EXPECT_EQ(cached_response_count(db.conn()), 0);
   EXPECT_TRUE(items(db.conn()).empty());
@@ -39,7 +39,7 @@ TEST(WorkDb, MigratesVersionTwoToTheDrafts) {
     db.conn().set_user_version(2);
   }
   WorkDb db(path);
-  EXPECT_EQ(db.conn().user_version(), 3);
+  EXPECT_EQ(db.conn().user_version(), kSchemaVersion);
   EXPECT_TRUE(current_versions(db.conn()).empty());
 }
 

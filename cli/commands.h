@@ -8,5 +8,7 @@ int RunInspect(int argc, char** argv);
 int RunBuild(int argc, char** argv);
 int RunStats(int argc, char** argv);
 int RunExport(int argc, char** argv);
+int RunReview(int argc, char** argv);
+int RunAudit(int argc, char** argv);
 
 }  // namespace covlm::cli

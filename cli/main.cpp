@@ -18,9 +18,11 @@ struct Command {
 constexpr Command kCommands[] = {
     {"synth", covlm::cli::RunSynth, "write a synthetic V2X-Seq-SPD tree (with ground truth beside it)"},
     {"inspect", covlm::cli::RunInspect, "read a V2X-Seq-SPD tree; print its summary and every problem"},
-    {"build", covlm::cli::RunBuild, "fill the work database: key frames, L1 evidence, planning, CDQA"},
+    {"build", covlm::cli::RunBuild, "fill the work database: rule layers, then drafts (HTTP or offline) and checks"},
     {"stats", covlm::cli::RunStats, "print the benchmark figures of a work database"},
     {"export", covlm::cli::RunExport, "write release files (so far: the L1 files) from a work database"},
+    {"review", covlm::cli::RunReview, "the human review: window, sheets, mark, import, status, merge, ..."},
+    {"audit", covlm::cli::RunAudit, "the two-reviewer audit: sample, adjudicate, report"},
 };
 
 void print_help() {

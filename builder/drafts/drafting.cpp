@@ -24,6 +24,7 @@
 #include "builder/vlm/image_cache.h"
 #include "covlm/version.h"
 #include "db/drafts_db.h"
+#include "db/review_db.h"
 #include "db/request_cache.h"
 #include "db/work_db.h"
 
@@ -152,6 +153,8 @@ struct Job {
   const CdqaTemplate* tpl = nullptr;
   int attempt = 1;
   std::vector<std::string> failures;  // of the previous attempt, stated in this one's prompt
+  int version_no = 1;                 // a regenerated draft follows the rejected version
+  std::string review_note;            // why a reviewer asked for a new draft (every attempt states it)
   std::string prompt, key;
   json params, image_hashes;
 };
@@ -185,8 +188,26 @@ class Drafter {
       tx.commit();
     }
     std::map<std::string, std::vector<db::Item>> undrafted;
+    if (o_.regenerate) {
+      // The items a reviewer rejected and asked to regenerate: a new version each.
+      std::map<std::string, db::Item> by_id;
+      for (auto& it : db::items(db_.conn())) by_id[it.item_id] = it;
+      for (const auto& r : db::open_regeneration_requests(db_.conn())) {
+        if (!by_id.count(r.item_id) || !wants(o_, by_id[r.item_id].layer.c_str())) continue;
+        const auto cur = db::current_version(db_.conn(), r.item_id);
+        std::string cats;
+        for (const auto& d : db::decisions(db_.conn(), r.item_id))
+          if (d.version_no == r.version_no && d.verdict == "reject")
+            for (const auto& k : d.categories) cats += (cats.empty() ? "" : ", ") + k;
+        regen_[r.item_id] = {cur ? cur->version_no + 1 : 1,
+                             "review: a reviewer rejected the previous version" + (cats.empty() ? "" : " (" + cats + ")") +
+                                 (r.note.empty() ? "" : ": " + r.note)};
+        undrafted[by_id[r.item_id].sample_id].push_back(by_id[r.item_id]);
+        ++report_.items;
+      }
+    }
     for (const char* layer : {"L2", "L3", "L4"}) {
-      if (!wants(o_, layer)) continue;
+      if (o_.regenerate || !wants(o_, layer)) continue;
       const auto ids = db::undrafted_item_ids(db_.conn(), layer);
       const auto all = db::items(db_.conn(), layer);
       report_.items += static_cast<int64_t>(all.size());
@@ -284,15 +305,21 @@ class Drafter {
       job->tpl = in_.templates.find(it.template_id);
       if (!job->cdqa || !job->tpl) throw std::runtime_error("item " + it.item_id + ": no CDQA record or template");
     }
+    if (auto r = regen_.find(it.item_id); r != regen_.end()) {
+      job->version_no = r->second.first;
+      job->review_note = r->second.second;
+    }
     ++w->outstanding;
     attempt(std::move(job));
   }
 
   std::string prompt_for(const Job& j) const {
     const auto& ctx = *j.fw->ctx;
-    if (j.item.layer == "L2") return drafts::l2_prompt(in_.prompts, ctx, j.failures, j.attempt);
-    if (j.item.layer == "L3") return drafts::l3_prompt(in_.prompts, ctx, *j.cdqa, *j.tpl, *j.fw->l2, j.failures, j.attempt);
-    return drafts::l4_prompt(in_.prompts, ctx, in_.rules, *j.fw->l2, j.failures, j.attempt);
+    std::vector<std::string> failures = j.failures;
+    if (!j.review_note.empty()) failures.insert(failures.begin(), j.review_note);
+    if (j.item.layer == "L2") return drafts::l2_prompt(in_.prompts, ctx, failures, j.attempt);
+    if (j.item.layer == "L3") return drafts::l3_prompt(in_.prompts, ctx, *j.cdqa, *j.tpl, *j.fw->l2, failures, j.attempt);
+    return drafts::l4_prompt(in_.prompts, ctx, in_.rules, *j.fw->l2, failures, j.attempt);
   }
 
   json offline_answer(const Job& j) const {
@@ -409,8 +436,8 @@ class Drafter {
     if (keep) {
       db::ItemVersion v;
       v.item_id = job->item.item_id;
-      v.version_no = 1;
-      v.origin = http_ ? "drafted" : "offline";
+      v.version_no = job->version_no;
+      v.origin = !job->review_note.empty() ? "regenerated" : http_ ? "drafted" : "offline";
       v.content_json = (ev.annotation.is_null() ? json{{"unparsed_content", r.content}} : ev.annotation).dump();
       v.draft_status = ev.passed() ? "passed" : "failed_checks";
       v.attempts = job->attempt;
@@ -424,6 +451,7 @@ class Drafter {
       v.request_key = job->key;
       v.author = v.drafter;
       v.checks = ev.checks;
+      if (!job->review_note.empty()) db::close_regeneration_request(db_.conn(), job->item.item_id, job->version_no);
       if (db::insert_version(db_.conn(), v)) {
         ++report_.drafted;
         (ev.passed() ? report_.passed : report_.kept_with_failures) += 1;
@@ -487,6 +515,7 @@ class Drafter {
   std::deque<std::unique_ptr<FrameWork>> frames_;
   std::map<vlm::Ticket, std::unique_ptr<Job>> in_flight_;
   std::set<std::string> refreshed_;
+  std::map<std::string, std::pair<int, std::string>> regen_;  // item -> new version number, review note
   std::string error_;
   int64_t started_ = 0;
 

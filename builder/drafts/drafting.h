@@ -32,6 +32,7 @@ struct DraftOptions {
   bool refresh = false;                 // ask again even when the request is cached
   std::vector<std::string> layers{"L2", "L3", "L4"};
   int64_t limit = 0;                    // draft at most this many items in this run (0: all)
+  bool regenerate = false;              // draft the items reviewers asked to regenerate, not new ones
   FILE* log = stderr;
 };
 

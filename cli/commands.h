@@ -10,5 +10,6 @@ int RunStats(int argc, char** argv);
 int RunExport(int argc, char** argv);
 int RunReview(int argc, char** argv);
 int RunAudit(int argc, char** argv);
+int RunEval(int argc, char** argv);
 
 }  // namespace covlm::cli

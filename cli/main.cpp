@@ -23,6 +23,7 @@ constexpr Command kCommands[] = {
     {"export", covlm::cli::RunExport, "write release files (so far: the L1 files) from a work database"},
     {"review", covlm::cli::RunReview, "the human review: window, sheets, mark, import, status, merge, ..."},
     {"audit", covlm::cli::RunAudit, "the two-reviewer audit: sample, adjudicate, report"},
+    {"eval", covlm::cli::RunEval, "score CDQA or CP predictions against a release"},
 };
 
 void print_help() {

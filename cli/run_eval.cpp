@@ -1,0 +1,75 @@
+// `covlm eval cdqa|cp`: score predictions against a release the way the paper does (Section 5,
+// Appendix C); the scoring rules are in eval/ and docs/evaluation.md.
+#include <CLI/CLI.hpp>
+
+#include <cstdio>
+#include <fstream>
+
+#include "cli/commands.h"
+#include "eval/answer_normalize.h"
+#include "eval/cdqa_eval.h"
+#include "eval/cp_eval.h"
+
+namespace covlm::cli {
+namespace {
+
+void write_or_print(const std::string& out, const std::string& text) {
+  if (out.empty() || out == "-") {
+    std::fwrite(text.data(), 1, text.size(), stdout);
+    return;
+  }
+  const std::string tmp = out + ".partial";
+  {
+    std::ofstream f(tmp, std::ios::binary);
+    f << text;
+    if (!f) throw std::runtime_error(out + ": cannot write");
+  }
+  std::filesystem::rename(tmp, out);
+}
+
+template <typename Report, typename Opts, typename Eval, typename Md>
+int run_eval(int argc, char** argv, const char* name, const char* summary, std::string_view refs_rel, Eval eval, Md md) {
+  CLI::App app{summary, std::string("covlm eval ") + name};
+  std::string release, pred, out, format = "md";
+  Opts o;
+  app.add_option("--release", release, "release folder")->required()->check(CLI::ExistingDirectory);
+  app.add_option("--pred", pred, "predictions (JSONL)")->required()->check(CLI::ExistingFile);
+  app.add_option("--split", o.split, "split to score (\"\" for all)")->capture_default_str();
+  app.add_option("--format", format, "md or json")->check(CLI::IsMember({"md", "json"}));
+  app.add_option("--out", out, "write the report here (default: stdout)");
+  CLI11_PARSE(app, argc, argv);
+  try {
+    const Report r = eval(std::filesystem::path(release) / refs_rel, pred, o);
+    write_or_print(out, format == "json" ? eval::to_json(r).dump(2) + "\n" : md(r));
+  } catch (const eval::InputError& e) {
+    std::fprintf(stderr, "covlm eval %s: %zu problem(s) in the input:\n", name, e.problems.size());
+    for (size_t i = 0; i < e.problems.size() && i < 50; ++i)
+      std::fprintf(stderr, "  %s\n", eval::describe(e.problems[i]).c_str());
+    return 1;
+  }
+  return 0;
+}
+
+}  // namespace
+
+int RunEval(int argc, char** argv) {
+  const std::string which = argc >= 2 ? argv[1] : "";
+  if (which == "cdqa")
+    return run_eval<eval::CdqaReport, eval::CdqaOptions>(
+        argc - 1, argv + 1, "cdqa",
+        "CDQA accuracy per task and condition over the eligible items; Overall, Best absent, Delta, task groups.",
+        eval::kCdqaReferencesPath,
+        [](const auto& r, const auto& p, const auto& o) { return eval::evaluate_cdqa_files(r, p, o); },
+        [](const eval::CdqaReport& r) { return eval::format_cdqa_markdown(r); });
+  if (which == "cp")
+    return run_eval<eval::CpReport, eval::CpOptions>(
+        argc - 1, argv + 1, "cp",
+        "Cooperative planning: L2 at 0.5-3.0 s (FDE), command accuracy, balanced accuracy, Parse %.",
+        eval::kCpIndexPath,
+        [](const auto& r, const auto& p, const auto& o) { return eval::evaluate_cp_files(r, p, o); },
+        [](const eval::CpReport& r) { return eval::format_cp_markdown(r); });
+  std::fprintf(stderr, "usage: covlm eval cdqa|cp --release DIR --pred FILE [--split val] [--format md|json] [--out FILE]\n");
+  return which == "--help" || which == "-h" ? 0 : 2;
+}
+
+}  // namespace covlm::cli

@@ -1,0 +1,717 @@
+#include "exports/release.h"
+
+#include <unistd.h>
+
+#include <algorithm>
+#include <array>
+#include <chrono>
+#include <map>
+#include <memory>
+#include <nlohmann/json.hpp>
+#include <set>
+#include <stdexcept>
+#include <unordered_map>
+#include <utility>
+
+#include "builder/drafts/context.h"
+#include "builder/drafts/evaluate.h"
+#include "builder/layers/templates.h"
+#include "builder/paths.h"
+#include "builder/rules.h"
+#include "builder/spd/writer.h"
+#include "builder/util/sha256.h"
+#include "covlm/version.h"
+#include "db/work_db.h"
+#include "exports/l1_files.h"
+#include "exports/release_controls.h"
+
+namespace covlm::exports {
+namespace {
+
+using json = nlohmann::json;
+
+constexpr const char* kFormat = "covlm-release-v1";
+constexpr const char* kL2Dir = "l2_scene_v1";
+constexpr const char* kL3Dir = "l3_vlm_qa_v1";
+constexpr const char* kL4Dir = "l4_cot_v1";
+constexpr std::array<const char*, 3> kLayers = {"L2", "L3", "L4"};
+constexpr std::array<const char*, 3> kStatuses = {"pass", "pending", "reject"};
+// The paper's five consistency checks (Table "Annotation validation"), as db::CheckRecord names them.
+constexpr std::array<const char*, 5> kFiveChecks = {"schema", "direction", "object_source", "target_separation",
+                                                    "future_exclusion"};
+
+// One snapshot for the whole export: a drafting or review process committing meanwhile must not
+// leave the release half old, half new.
+class ReadSnapshot {
+ public:
+  explicit ReadSnapshot(db::Connection& c) : c_(c) { c_.exec("BEGIN"); }
+  ~ReadSnapshot() {
+    try {
+      c_.exec("COMMIT");
+    } catch (...) {
+    }
+  }
+  ReadSnapshot(const ReadSnapshot&) = delete;
+  ReadSnapshot& operator=(const ReadSnapshot&) = delete;
+
+ private:
+  db::Connection& c_;
+};
+
+std::string meta_value(const std::map<std::string, std::string>& meta, const char* key) {
+  auto it = meta.find(key);
+  return it == meta.end() ? std::string() : it->second;
+}
+
+// A file the database was built with, copied into templates/ and hashed into the manifest.
+struct UsedFile {
+  std::string role;     // rules, cdqa_templates, eval_bundle, draft_prompts, split
+  std::string version;  // as the database recorded it ("" when the file has none)
+  fs::path source;
+  std::string sha256;
+  std::string copy_name;  // under templates/
+};
+
+UsedFile used_file(const std::string& role, const std::string& version, const fs::path& path,
+                   const std::string& recorded_sha) {
+  if (!fs::is_regular_file(path))
+    throw std::runtime_error(path.string() + ": not found (the " + role +
+                             " file the work database was built with; pass its folder or path)");
+  UsedFile u{role, version, path, sha256_file_hex(path), path.filename().string()};
+  if (u.sha256 != recorded_sha)
+    throw std::runtime_error(path.string() + ": sha256 " + u.sha256 + " differs from " + recorded_sha +
+                             ", which the work database recorded for its " + role +
+                             " file; pass the file it was built with");
+  return u;
+}
+
+std::vector<UsedFile> files_used(const std::map<std::string, std::string>& meta, const ReleaseOptions& o,
+                                 const fs::path& tdir) {
+  const std::string rules_version = meta_value(meta, "rules_version");
+  if (rules_version.empty() || meta_value(meta, "templates_version").empty())
+    throw std::runtime_error(o.work_db.string() + ": no rules or templates recorded: run covlm build first");
+  std::vector<UsedFile> out;
+  out.push_back(used_file("rules", rules_version,
+                          o.rules_file.empty() ? tdir / (rules_version + ".json") : o.rules_file,
+                          meta_value(meta, "rules_sha256")));
+  // load_templates() reads these two names from the folder.
+  out.push_back(used_file("cdqa_templates", meta_value(meta, "templates_version"), tdir / "cdqa-templates-v1.json",
+                          meta_value(meta, "templates_sha256")));
+  out.push_back(used_file("eval_bundle", meta_value(meta, "eval_bundle_version"), tdir / "cdqa-eval-bundle-v1.json",
+                          meta_value(meta, "eval_bundle_sha256")));
+  if (const std::string pv = meta_value(meta, "prompts_version"); !pv.empty())
+    out.push_back(used_file("draft_prompts", pv, o.prompts_file.empty() ? tdir / (pv + ".json") : o.prompts_file,
+                            meta_value(meta, "prompts_sha256")));
+  // The recorded split path is this machine's; the same file under the templates folder will do.
+  fs::path split = meta_value(meta, "split_file");
+  const std::string split_sha = meta_value(meta, "split_sha256");
+  if (split.empty() || !fs::is_regular_file(split) || sha256_file_hex(split) != split_sha) {
+    const fs::path alt = tdir / (split.empty() ? fs::path("spd-sequence-split.json") : split.filename());
+    if (fs::is_regular_file(alt)) split = alt;
+  }
+  out.push_back(used_file("split", "", split, split_sha));
+  return out;
+}
+
+std::string status_of(const ReleaseOptions& o, const db::ItemVersion& v) {
+  if (!o.review_status) return "pending";
+  std::string s = o.review_status(v);
+  if (s != "pass" && s != "reject" && s != "pending")
+    throw std::runtime_error("review status of " + v.item_id + " version " + std::to_string(v.version_no) + ": '" + s +
+                             "' (expected pass, reject or pending)");
+  return s;
+}
+
+struct Version {
+  db::ItemVersion v;
+  std::string status;
+  bool included = false;
+  bool evaluated = false;
+};
+
+json version_provenance(const db::ItemVersion& v) {
+  json checks = json::object();
+  for (const auto& c : v.checks) checks[c.check] = c.passed;
+  return {{"version_no", v.version_no},
+          {"origin", v.origin},
+          {"drafter", v.drafter},
+          {"model", v.model},
+          {"server_model", v.server_model.empty() ? json() : json(v.server_model)},
+          {"prompts_version", v.prompts_version.empty() ? json() : json(v.prompts_version)},
+          {"prompt_sha256", v.prompt_sha256.empty() ? json() : json(v.prompt_sha256)},
+          {"draft_status", v.draft_status},
+          {"checks", std::move(checks)}};
+}
+
+json parse_content(const db::ItemVersion& v) {
+  json j = json::parse(v.content_json, nullptr, false);
+  if (!j.is_object())
+    throw std::runtime_error("item " + v.item_id + " version " + std::to_string(v.version_no) +
+                             ": stored content is not a JSON object");
+  return j;
+}
+
+std::string text_field(const json& j, const char* key) {
+  auto it = j.find(key);
+  return it != j.end() && it->is_string() ? it->get<std::string>() : std::string();
+}
+
+json pair_json(double x, double y, int decimals) { return json::array({fixed(x, decimals), fixed(y, decimals)}); }
+
+struct EvalFrame {
+  FrameRecord frame;
+  bool cp = false;
+  std::vector<CdqaItem> cdqa;
+};
+
+// Whether `p` is `dir` or inside it, after resolving both (neither need exist).
+bool lies_within(const fs::path& p, const fs::path& dir) {
+  if (p.empty() || dir.empty()) return false;
+  std::error_code e1, e2;
+  const fs::path a = fs::weakly_canonical(p, e1), d = fs::weakly_canonical(dir, e2);
+  if (e1 || e2 || a.empty() || d.empty()) return false;
+  auto ai = a.begin();
+  for (auto di = d.begin(); di != d.end(); ++di, ++ai) {
+    if (di->empty()) continue;  // a trailing separator
+    if (ai == a.end() || *ai != *di) return false;
+  }
+  return true;
+}
+
+std::string with_separator(std::string prefix) {
+  if (!prefix.empty() && prefix.back() != '/') prefix += '/';
+  return prefix;
+}
+
+class ReleaseWriter {
+ public:
+  ReleaseWriter(const ReleaseOptions& o, const fs::path& stage, ReleaseReport& rep)
+      : o_(o), stage_(stage), rep_(rep), wdb_(o.work_db) {}
+
+  // The V2X-Seq-SPD tree the database was built from (never written to).
+  fs::path spd_root() { return wdb_.meta("spd_root").value_or(""); }
+
+  void run() {
+    ReadSnapshot snapshot(wdb_.conn());
+    meta_ = wdb_.all_meta();
+    const fs::path tdir = o_.templates_dir.empty() ? templates_dir() : o_.templates_dir;
+    used_ = files_used(meta_, o_, tdir);
+    rules_ = load_rules(used_[0].source);
+    templates_ = load_templates(tdir);
+    load_versions();
+
+    write_l1_files(wdb_, stage_);
+    auto frames = wdb_.frames();
+    std::sort(frames.begin(), frames.end(),
+              [](const FrameRecord& a, const FrameRecord& b) { return a.sample_id < b.sample_id; });
+    std::string index;
+    std::map<std::string, std::vector<std::string>> splits{{"train", {}}, {"val", {}}};
+    for (const auto& f : frames) {
+      const auto ctx = drafts::load_frame_context(wdb_, f);
+      splits[f.split].push_back(f.sample_id);
+      // A frame whose roadside frame is missing from the source has no image to give.
+      if (f.roadside_present && !f.infra_image.empty())
+        pool_.push_back({f.sample_id, f.split, f.sequence_id, image(f.infra_image)});
+      ++rep_.frames;
+      const bool l2 = write_l2(*ctx);
+      const bool l3 = write_l3(*ctx);
+      if (ctx->is_cp_example()) {
+        ++rep_.cp_examples;
+        ++cp_per_split_[f.split];
+        index += write_l4_and_index_row(*ctx, l2, l3).dump() + "\n";
+      }
+      const bool in_eval = o_.eval_split == "all" || f.split == o_.eval_split;
+      if (in_eval && (ctx->is_cp_example() || o_.cdqa_eval_all_frames))
+        eval_.push_back({f, ctx->is_cp_example(), ctx->cdqa});
+    }
+    put("index.jsonl", index);
+    for (const auto& [split, ids] : splits) {
+      std::string s;
+      for (const auto& id : ids) s += id + "\n";
+      put("splits/" + split + ".txt", s);
+    }
+    evaluate_remaining();
+    write_eval();
+    write_templates();
+    write_validation();
+    write_manifest();
+    if (rep_.undrafted > 0)
+      rep_.warnings.push_back(std::to_string(rep_.undrafted) +
+                              " item(s) have no draft yet (run covlm build --stages drafts)");
+  }
+
+ private:
+  std::string image(const std::string& dataset_relative) const {
+    return dataset_relative.empty() ? std::string() : o_.dataset_prefix + dataset_relative;
+  }
+  json image_json(const std::string& dataset_relative) const {
+    return dataset_relative.empty() ? json() : json(image(dataset_relative));
+  }
+  std::string release_path(const char* dir, const std::string& sample_id) const {
+    return o_.release_prefix + dir + "/" + sample_id + ".json";
+  }
+  // Hashed from memory as written: reading 100+ MB back for the manifest would cost a second.
+  void put(const std::string& rel, const std::string& text) {
+    spd::write_text_file(stage_ / rel, text);
+    hashed_[rel] = {sha256_hex(text), static_cast<int64_t>(text.size())};
+  }
+
+  // Files not written through put() (write_l1_files' folders) are hashed from disk; walking the
+  // whole stage also guarantees the manifest lists every file that is there.
+  void hash_unrecorded_files() {
+    const std::string root = stage_.generic_string() + "/";
+    for (const auto& e : fs::recursive_directory_iterator(stage_)) {
+      if (!e.is_regular_file()) continue;
+      const std::string full = e.path().generic_string();
+      const std::string rel = full.compare(0, root.size(), root) == 0 ? full.substr(root.size()) : full;
+      if (hashed_.count(rel)) continue;
+      hashed_[rel] = {sha256_file_hex(e.path()), static_cast<int64_t>(e.file_size())};
+    }
+  }
+
+  json file_provenance() const {
+    return {{"toolkit_version", kToolkitVersion},
+            {"rules_version", rules_.version},
+            {"rules_sha256", rules_.sha256},
+            {"templates_version", templates_.templates_version},
+            {"templates_sha256", templates_.templates_sha256}};
+  }
+
+  void load_versions() {
+    for (const char* layer : kLayers) {
+      auto& counts = status_counts_[layer];
+      for (const char* s : kStatuses) counts[s] = 0;
+      for (auto& v : db::current_versions(wdb_.conn(), layer)) {
+        std::string id = v.item_id;
+        versions_.emplace(std::move(id), Version{std::move(v), "", false, false});
+      }
+    }
+  }
+
+  // Statuses are asked for as the items are written (a decisions source may be slow or fail
+  // part way), and once each.
+  void evaluate(Version& e) {
+    if (e.evaluated) return;
+    e.status = status_of(o_, e.v);
+    e.included = e.status == "pass" || (o_.include_pending && e.status == "pending");
+    e.evaluated = true;
+    ++status_counts_[layer_of(e.v.item_id)][e.status];
+    if (!e.included) ++rep_.skipped_by_status;
+  }
+
+  // Versions of items no frame visited still count in the manifest's status counts.
+  void evaluate_remaining() {
+    std::vector<std::string> ids;
+    for (const auto& [id, e] : versions_)
+      if (!e.evaluated) ids.push_back(id);
+    std::sort(ids.begin(), ids.end());
+    for (const auto& id : ids) evaluate(versions_.at(id));
+  }
+
+  // The included current version of an item, or nullptr (counting items that have none).
+  const Version* included(const std::string& item_id) {
+    auto it = versions_.find(item_id);
+    if (it == versions_.end()) {
+      ++rep_.undrafted;
+      return nullptr;
+    }
+    evaluate(it->second);
+    if (!it->second.included) return nullptr;
+    exported_.push_back(&it->second);
+    return &it->second;
+  }
+
+  json frame_header(const FrameRecord& f) const {
+    return {{"sample_id", f.sample_id},
+            {"split", f.split},
+            {"token", f.vehicle_frame},
+            {"scene_token", f.sequence_id},
+            {"ego_image", image_json(f.ego_image)},
+            {"infra_image", image_json(f.infra_image)}};
+  }
+
+  bool write_l2(const drafts::FrameContext& ctx) {
+    const Version* v = included(db::item_id_for(ctx.frame.sample_id, "L2"));
+    if (!v) return false;
+    const json c = parse_content(v->v);
+    json j = frame_header(ctx.frame);
+    for (const char* k : {"ego_view", "roadside_view", "complementary_observations"}) j[k] = text_field(c, k);
+    j["review_status"] = v->status;
+    j["provenance"] = file_provenance();
+    j["provenance"]["item"] = version_provenance(v->v);
+    put(std::string(kL2Dir) + "/" + ctx.frame.sample_id + ".json", j.dump(1) + "\n");
+    ++rep_.l2;
+    ++rep_.l2_files;
+    return true;
+  }
+
+  bool write_l3(const drafts::FrameContext& ctx) {
+    json records = json::array();
+    for (const CdqaItem& item : ctx.cdqa) {
+      const std::string id = db::item_id_for(ctx.frame.sample_id, "L3", item.template_id);
+      const Version* v = included(id);
+      if (!v) continue;
+      const json c = parse_content(v->v);
+      const std::string question = text_field(c, "question");
+      records.push_back({{"item_id", id},
+                         {"template_id", item.template_id},
+                         {"question", question.empty() ? item.question_released : question},
+                         {"answer", c.contains("answer") ? c["answer"] : json()},
+                         {"reason", text_field(c, "reason")},
+                         {"answer_source", item.answer_source},
+                         {"use", item.use},
+                         {"eligible", item.eligible},
+                         {"exclusion_reason", item.exclusion_reason},
+                         {"rule_fields", item.answer_source == "rule" ? item.rule_fields : json()},
+                         {"review_status", v->status},
+                         {"provenance", version_provenance(v->v)}});
+    }
+    if (records.empty()) return false;
+    json j = frame_header(ctx.frame);
+    json catalog = json::array();
+    // One decimal, as the evaluation bundles and the drafting prompts show the catalog.
+    for (const auto& o : ctx.catalog)
+      catalog.push_back({{"id", o.id},
+                         {"token", o.token},
+                         {"category", o.record->category},
+                         {"distance_m", fixed(o.record->distance_m, 1)},
+                         {"position", pair_json(o.record->x_lateral, o.record->y_forward, 1)}});
+    j["catalog"] = std::move(catalog);
+    rep_.l3 += static_cast<int>(records.size());
+    j["records"] = std::move(records);
+    j["provenance"] = file_provenance();
+    put(std::string(kL3Dir) + "/" + ctx.frame.sample_id + ".json", j.dump(1) + "\n");
+    ++rep_.l3_files;
+    return true;
+  }
+
+  json write_l4_and_index_row(const drafts::FrameContext& ctx, bool has_l2, bool has_l3) {
+    const FrameRecord& f = ctx.frame;
+    const PlanningTarget& plan = *ctx.plan;
+    const auto critical = drafts::critical_objects(ctx, rules_.l4);
+    json ids = json::array(), infra_ids = json::array(), table = json::array();
+    for (const auto* o : critical) {
+      const ObjectRecord& r = *o->record;
+      ids.push_back(o->id);
+      if (r.source == SourceView::InfraOnly) infra_ids.push_back(o->id);
+      table.push_back({{"label", o->id},
+                       {"id", o->id},
+                       // The names the same object has elsewhere in the release: its neutral
+                       // CDQA token and its cooperative label token (l1_perception `token`).
+                       {"aliases", json::array({o->token, r.coop_token})},
+                       {"category", r.category},
+                       {"visibility_source", std::string(public_visibility_source(r.source))},
+                       {"object_index", r.object_index},
+                       {"distance_m", fixed(r.distance_m)},
+                       {"position", pair_json(r.x_lateral, r.y_forward, 3)},
+                       {"position_bin", r.position_bin},
+                       {"instant_speed_mps", fixed(r.speed_mps)},
+                       {"smoothed_speed_mps", fixed(r.smoothed_speed_mps)},
+                       {"motion_state_refined", std::string(motion_state_name(r.motion))},
+                       {"heading_refined", std::string(relative_heading_name(r.heading))}});
+    }
+    json waypoints = json::array();
+    for (const auto& w : plan.waypoints) waypoints.push_back(pair_json(w.x(), w.y(), 3));
+    const std::string command(command_name(plan.command));
+    const json l3_path = has_l3 ? json(release_path(kL3Dir, f.sample_id)) : json();
+
+    json l4_path, target_text = "";
+    if (const Version* v = included(db::item_id_for(f.sample_id, "L4"))) {
+      const json c = parse_content(v->v);
+      json j = frame_header(f);
+      j["gt_action"] = {{"command", command},
+                        {"command_id", static_cast<int>(plan.command)},
+                        {"waypoints", waypoints},
+                        {"horizon_sec", 3.0},
+                        {"natural_language", "The ego vehicle " + drafts::command_phrase(plan.command) + " (" +
+                                                 command + ") over the next 3.0 s."}};
+      j["l4_cot"] = {{"scene_overview", text_field(c, "scene_overview")},
+                     {"critical_objects_v2x", text_field(c, "critical_objects_v2x")},
+                     {"decision_reasoning", text_field(c, "decision_reasoning")}};
+      j["critical_object_ids"] = ids;
+      j["infra_only_critical_ids"] = infra_ids;
+      j["input_bundle"] = {{"l3_path", l3_path},
+                           {"l2_path", has_l2 ? json(release_path(kL2Dir, f.sample_id)) : json()}};
+      j["trajectory_grounded_infra_role"] = text_field(c, "trajectory_grounded_infra_role");
+      j["critical_object_table"] = std::move(table);
+      j["review_status"] = v->status;
+      j["provenance"] = file_provenance();
+      j["provenance"]["item"] = version_provenance(v->v);
+      put(std::string(kL4Dir) + "/" + f.sample_id + ".json", j.dump(1) + "\n");
+      ++rep_.l4;
+      l4_path = release_path(kL4Dir, f.sample_id);
+      target_text = drafts::l4_text(c, rules_);
+    }
+    return {{"sample_id", f.sample_id},
+            {"token", f.vehicle_frame},
+            {"split", f.split},
+            {"scene_token", f.sequence_id},
+            {"ego_image", image_json(f.ego_image)},
+            {"infra_image", image_json(f.infra_image)},
+            {"l4_path", l4_path},
+            {"l3_path", l3_path},
+            {"target_text", target_text},
+            {"command", command},
+            {"waypoints", std::move(waypoints)},
+            {"horizon_sec", 3.0},
+            {"critical_object_ids", std::move(ids)},
+            {"infra_only_critical_ids", std::move(infra_ids)}};
+  }
+
+  void write_eval() {
+    std::vector<ControlFrame> recipients;
+    for (const auto& e : eval_)
+      recipients.push_back({e.frame.sample_id, e.frame.split, e.frame.sequence_id, image(e.frame.infra_image)});
+    const ShuffledControls controls = assign_shuffled_controls(recipients, pool_, o_.control_seed);
+    for (const auto& s : controls.splits)
+      if (!s.assigned) rep_.warnings.push_back("no shuffled controls: " + s.reason);
+    std::unordered_map<std::string, const ControlAssignment*> donor;
+    for (const auto& a : controls.assignments) donor[a.sample_id] = &a;
+    for (const auto& e : eval_) rep_.controls += donor.count(e.frame.sample_id) ? 1 : 0;
+    rep_.eval_frames = static_cast<int>(eval_.size());
+    put("controls/shuffled.json", shuffled_controls_json(controls).dump(1) + "\n");
+
+    std::string prompts, references, cp_prompts;
+    for (const auto& e : eval_) {
+      const FrameRecord& f = e.frame;
+      const auto d = donor.find(f.sample_id);
+      const ControlAssignment* a = d == donor.end() ? nullptr : d->second;
+      for (auto& [condition, bundle] : wdb_.bundles(f.sample_id)) {
+        json b = std::move(bundle);
+        b["split"] = f.split;
+        b["image_pixel_budget"] = kCdqaImagePixelBudget;
+        if (auto it = b.find("ego_image"); it != b.end() && it->is_string()) *it = image(it->get<std::string>());
+        json& road = b["roadside_image"];
+        const std::string kind = road.is_object() ? road.value("kind", "") : "";
+        if (kind == "shuffled") {
+          if (!a) continue;  // the split has no controls: said in the warnings and in shuffled.json
+          road = {{"kind", "shuffled"}, {"path", a->donor_infra_image}, {"donor_sample_id", a->donor_sample_id}};
+        } else if (auto p = road.find("path"); p != road.end() && p->is_string()) {
+          *p = image(p->get<std::string>());
+        }
+        prompts += b.dump() + "\n";
+      }
+      for (const EvalTask& t : templates_.tasks) {
+        const auto item = std::find_if(e.cdqa.begin(), e.cdqa.end(),
+                                       [&](const CdqaItem& i) { return i.template_id == t.template_id; });
+        if (item == e.cdqa.end())
+          throw std::runtime_error(f.sample_id + ": no CDQA item for template " + t.template_id + " (task " + t.id +
+                                   "): rerun covlm build --stages cdqa");
+        json r = {{"sample_id", f.sample_id},
+                  {"split", f.split},
+                  {"task", t.id},
+                  {"kind", t.kind},
+                  {"template_id", t.template_id},
+                  {"answer", item->rule_answer},
+                  {"eligible", item->eligible},
+                  {"exclusion_reason", item->exclusion_reason}};
+        if (!t.options.empty()) r["options"] = t.options;
+        references += r.dump() + "\n";
+      }
+      if (e.cp)
+        cp_prompts += json{{"sample_id", f.sample_id},
+                           {"split", f.split},
+                           {"token", f.vehicle_frame},
+                           {"ego_image", image_json(f.ego_image)},
+                           {"infra_image", image_json(f.infra_image)},
+                           {"shuffled_infra_image", a ? json(a->donor_infra_image) : json()},
+                           {"prompt", kCpPrompt},
+                           {"prompt_version", kCpPromptVersion},
+                           {"image_pixel_budget", kCpImagePixelBudget},
+                           {"max_new_tokens", kCpMaxNewTokens}}
+                          .dump() +
+                      "\n";
+    }
+    put("cdqa_eval/prompts.jsonl", prompts);
+    put("cdqa_eval/references.jsonl", references);
+    put("cp_eval/prompts.jsonl", cp_prompts);
+  }
+
+  void write_templates() {
+    for (const auto& u : used_) put("templates/" + u.copy_name, read_file_bytes(u.source));
+    put(std::string("templates/") + kCpPromptVersion + ".txt", std::string(kCpPrompt) + "\n");
+  }
+
+  void write_validation() {
+    std::map<std::string, std::pair<int, int>> checks;  // name -> passed, checked
+    for (const char* c : kFiveChecks) checks[c] = {0, 0};
+    std::pair<int, int> rule_answer{0, 0};
+    std::map<std::string, std::map<std::string, int>> inspected;
+    for (const char* l : kLayers)
+      for (const char* s : {"pass", "pending"}) inspected[l][s] = 0;
+    for (const Version* v : exported_) {
+      ++inspected[layer_of(v->v.item_id)][v->status];
+      for (const auto& c : v->v.checks) {
+        auto* slot = c.check == drafts::kRuleAnswerCheck ? &rule_answer : nullptr;
+        if (auto it = checks.find(c.check); it != checks.end()) slot = &it->second;
+        if (!slot) continue;
+        slot->first += c.passed ? 1 : 0;
+        ++slot->second;
+      }
+    }
+    json jc = json::object();
+    for (const auto& [name, pc] : checks) jc[name] = {{"passed", pc.first}, {"checked", pc.second}};
+    const double per_frame = rep_.frames ? static_cast<double>(rep_.l3) / rep_.frames : 0.0;
+    const json j = {{"scene_descriptions", {{"exported", rep_.l2}, {"frames", rep_.frames}}},
+                    {"cdqa_annotations",
+                     {{"exported", rep_.l3},
+                      {"frames", rep_.frames},
+                      {"per_frame", fixed(per_frame, 3)},
+                      {"templates", static_cast<int>(templates_.templates.size())}}},
+                    {"rationales", {{"exported", rep_.l4}, {"cp_examples", rep_.cp_examples}}},
+                    {"cp_examples", {{"train", cp_per_split_["train"]}, {"val", cp_per_split_["val"]}}},
+                    {"consistency_checks", std::move(jc)},
+                    {"rule_answer_check", {{"passed", rule_answer.first}, {"checked", rule_answer.second}}},
+                    {"manual_inspection", inspected},
+                    {"include_pending", o_.include_pending}};
+    put("stats/validation.json", j.dump(1) + "\n");
+  }
+
+  static std::string layer_of(const std::string& item_id) {
+    for (const char* l : kLayers) {
+      const std::string tag = std::string(".") + l;
+      const auto p = item_id.find(tag);
+      if (p != std::string::npos && (p + tag.size() == item_id.size() || item_id[p + tag.size()] == '.')) return l;
+    }
+    return "other";
+  }
+
+  void write_manifest() {
+    hash_unrecorded_files();
+    json files = json::array();
+    for (const auto& [path, h] : hashed_) {
+      files.push_back({{"path", path}, {"sha256", h.first}, {"size", h.second}});
+      ++rep_.files;
+      rep_.bytes += h.second;
+    }
+    std::set<std::string> drafters, models, server_models;
+    for (const Version* v : exported_) {
+      drafters.insert(v->v.drafter);
+      models.insert(v->v.model);
+      if (!v->v.server_model.empty()) server_models.insert(v->v.server_model);
+    }
+    json used = json::object();
+    for (const auto& u : used_)
+      used[u.role] = {{"version", u.version.empty() ? json() : json(u.version)},
+                      {"sha256", u.sha256},
+                      {"file", "templates/" + u.copy_name}};
+    used["cp_prompt"] = {{"version", kCpPromptVersion},
+                         {"sha256", sha256_hex(std::string(kCpPrompt) + "\n")},
+                         {"file", std::string("templates/") + kCpPromptVersion + ".txt"}};
+    json exported = json::object();
+    for (const char* l : kLayers) exported[l] = 0;
+    for (const Version* v : exported_)
+      exported[layer_of(v->v.item_id)] = exported[layer_of(v->v.item_id)].get<int>() + 1;
+    const json m = {{"format", kFormat},
+                    {"files", std::move(files)},
+                    {"provenance",
+                     {{"toolkit_version", kToolkitVersion},
+                      {"built_with_toolkit_version", meta_value(meta_, "toolkit_version")},
+                      {"files_used", std::move(used)},
+                      {"drafters", drafters},
+                      {"models", models},
+                      {"server_models", server_models},
+                      {"work_db_drafter", meta_value(meta_, "drafter")},
+                      {"work_db_draft_model", meta_value(meta_, "draft_model")}}},
+                    {"review",
+                     {{"include_pending", o_.include_pending},
+                      {"status_source", o_.review_status ? "review decisions" : "none (every item pending)"},
+                      {"status_counts", status_counts_},
+                      {"exported", std::move(exported)},
+                      {"skipped_by_status", rep_.skipped_by_status},
+                      {"undrafted", rep_.undrafted}}},
+                    {"options",
+                     {{"dataset_prefix", o_.dataset_prefix},
+                      {"release_prefix", o_.release_prefix},
+                      {"control_seed", o_.control_seed},
+                      {"eval_split", o_.eval_split},
+                      {"cdqa_eval_all_frames", o_.cdqa_eval_all_frames}}},
+                    {"counts",
+                     {{"frames", rep_.frames},
+                      {"cp_examples", rep_.cp_examples},
+                      {"l2", rep_.l2},
+                      {"l3", rep_.l3},
+                      {"l4", rep_.l4},
+                      {"eval_frames", rep_.eval_frames},
+                      {"shuffled_controls", rep_.controls}}}};
+    const std::string text = m.dump(1) + "\n";
+    put("manifest.json", text);
+    ++rep_.files;
+    rep_.bytes += static_cast<int64_t>(text.size());
+  }
+
+  const ReleaseOptions& o_;
+  fs::path stage_;
+  ReleaseReport& rep_;
+  db::WorkDb wdb_;
+  std::map<std::string, std::string> meta_;
+  std::vector<UsedFile> used_;
+  Rules rules_;
+  TemplateSet templates_;
+  std::unordered_map<std::string, Version> versions_;
+  std::map<std::string, std::map<std::string, int>> status_counts_;
+  std::vector<const Version*> exported_;
+  std::vector<EvalFrame> eval_;
+  std::vector<ControlFrame> pool_;
+  std::map<std::string, std::pair<std::string, int64_t>>
+      hashed_;  // release path -> sha256, size  // every key frame: the shuffled controls cover whole splits
+  std::map<std::string, int> cp_per_split_;
+};
+
+}  // namespace
+
+ReleaseReport write_release(const ReleaseOptions& options) {
+  const auto t0 = std::chrono::steady_clock::now();
+  ReleaseOptions o = options;
+  o.dataset_prefix = with_separator(o.dataset_prefix);
+  o.release_prefix = with_separator(o.release_prefix);
+  if (o.eval_split != "val" && o.eval_split != "train" && o.eval_split != "all")
+    throw std::runtime_error("eval split '" + o.eval_split + "': expected val, train or all");
+  if (!fs::is_regular_file(o.work_db))
+    throw std::runtime_error(o.work_db.string() + ": no work database (run covlm build first)");
+  fs::path out = o.out.lexically_normal();
+  if (!out.empty() && out.filename().empty()) out = out.parent_path();  // "release/"
+  if (out.empty() || out.filename() == "." || out.filename() == "..")
+    throw std::runtime_error("release folder '" + o.out.string() + "': name a folder");
+  const bool exists = fs::exists(out);
+  if (exists && !o.force) throw std::runtime_error(out.string() + ": exists (pass force to replace it)");
+  if (exists && !fs::is_directory(out)) throw std::runtime_error(out.string() + ": exists and is not a folder");
+  if (lies_within(o.work_db, out))
+    throw std::runtime_error(out.string() + ": holds the work database; write the release elsewhere");
+
+  const std::string pid = std::to_string(::getpid());
+  const fs::path stage = out.parent_path() / (out.filename().string() + ".partial-" + pid);
+  ReleaseReport rep;
+  ReleaseWriter writer(o, stage, rep);
+  if (const fs::path spd = writer.spd_root(); lies_within(out, spd) || lies_within(spd, out))
+    throw std::runtime_error(out.string() + ": inside or around the source tree " + spd.string() +
+                             ", which is never written to");
+  try {
+    fs::remove_all(stage);
+    fs::create_directories(stage);
+    writer.run();
+    if (exists) {
+      const fs::path old = out.parent_path() / (out.filename().string() + ".old-" + pid);
+      fs::remove_all(old);
+      fs::rename(out, old);
+      try {
+        fs::rename(stage, out);
+      } catch (...) {
+        fs::rename(old, out);
+        throw;
+      }
+      fs::remove_all(old);
+    } else {
+      fs::rename(stage, out);
+    }
+  } catch (...) {
+    std::error_code ec;
+    fs::remove_all(stage, ec);
+    throw;
+  }
+  rep.out = out;
+  rep.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  return rep;
+}
+
+}  // namespace covlm::exports

@@ -21,7 +21,9 @@
 #include "builder/spd/writer.h"
 #include "builder/util/sha256.h"
 #include "covlm/version.h"
+#include "db/stats.h"
 #include "db/work_db.h"
+#include "exports/evidence_figure.h"
 #include "exports/l1_files.h"
 #include "exports/release_controls.h"
 
@@ -565,6 +567,22 @@ class ReleaseWriter {
                     {"manual_inspection", inspected},
                     {"include_pending", o_.include_pending}};
     put("stats/validation.json", j.dump(1) + "\n");
+    // The evidence-statistics figure (paper, Appendix A "Object-source distribution").
+    const auto st = db::rule_layer_stats(wdb_);
+    EvidenceCounts ec;
+    for (const auto& [cls, m] : st["objects"]["by_class_and_source"].items())
+      for (const auto& [src, n] : m.items()) ec.by_class[cls][src] = n.get<long long>();
+    json hist = json::object();
+    for (const auto& [k, n] : st["roadside_only_per_frame"]["histogram"].items()) {
+      ec.roadside_only_per_frame[std::stoi(k)] = n.get<long long>();
+      hist[k] = n;
+    }
+    put("stats/evidence_statistics.png", evidence_figure_png(ec));
+    put("stats/evidence_statistics.json",
+        json{{"by_class_and_source", json::parse(st["objects"]["by_class_and_source"].dump())},
+             {"roadside_only_per_frame", hist},
+             {"frames_with_roadside_only", st["roadside_only_per_frame"]["frames_with_any"].get<long long>()}}
+                .dump(1) + "\n");
   }
 
   static std::string layer_of(const std::string& item_id) {

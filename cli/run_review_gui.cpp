@@ -1,12 +1,68 @@
-// `covlm review` (the window) and `covlm review sheets`: wired to review/window and review/sheet.
+// `covlm review` (the window) and `covlm review sheets` (offscreen PNG): both draw the same sheet.
+#include <CLI/CLI.hpp>
+
 #include <cstdio>
-#include <stdexcept>
 
 #include "cli/review_hooks.h"
+#include "db/audit_db.h"
+#include "db/work_db.h"
+#include "review/sheet/sheet_source.h"
+#include "review/window/review_window.h"
 
 namespace covlm::cli {
+namespace {
 
-int RunReviewWindow(int, char**) { throw std::runtime_error("the review window is not wired yet"); }
-int RunReviewSheets(int, char**) { throw std::runtime_error("review sheets are not wired yet"); }
+void add_filters(CLI::App& app, db::StatusFilter& f) {
+  app.add_option("--layer", f.layer, "L2, L3 or L4");
+  app.add_option("--split", f.split, "train or val");
+  app.add_option("--status", f.status, "pending, pass, reject, regenerating");
+  app.add_option("--template", f.template_id, "an L3 template id");
+  app.add_option("--sample", f.sample_id, "one frame's items");
+}
+
+}  // namespace
+
+int RunReviewWindow(int argc, char** argv) {
+  CLI::App app{"Open the review window: ego | roadside images with the referenced objects' boxes, the annotation, "
+               "its checks. Keys: P pass, R reject (1-6 categories, Enter), E edit, G regenerate, N/B next/back, "
+               "J jump, Q quit. Subcommands: covlm review --help.",
+               "covlm review"};
+  review::ReviewWindowOptions o;
+  bool mine = false;
+  app.add_option("--work", o.work_db, "work database")->required()->check(CLI::ExistingFile);
+  app.add_option("--reviewer", o.reviewer, "your name")->required();
+  app.add_option("--spd", o.spd_root, "dataset root (default: the one recorded in the work database)");
+  add_filters(app, o.filter);
+  app.add_flag("--mine", mine, "only items whose current version you have not judged");
+  app.add_option("--item", o.item_ids, "review these items, in this order (repeatable)");
+  app.add_flag("--audit", o.audit, "the blind audit: the items of the audit sample, first-pass versions");
+  app.add_option("--width", o.width, "window width")->capture_default_str();
+  app.add_option("--height", o.height, "window height")->capture_default_str();
+  CLI11_PARSE(app, argc, argv);
+  if (mine) o.filter.reviewer_pending = o.reviewer;
+  if (o.audit && o.item_ids.empty()) {
+    db::WorkDb w(o.work_db);
+    for (const auto& it : db::require_audit_sample(w.conn()).items) o.item_ids.push_back(it.item_id);
+  }
+  return review::run_review_window(o);
+}
+
+int RunReviewSheets(int argc, char** argv) {
+  CLI::App app{"Render review sheets offscreen (EGL) to PNG: one per item, named by item id, or one per frame with "
+               "all its QA records.",
+               "covlm review sheets"};
+  review::SheetsOptions o;
+  app.add_option("--work", o.work_db, "work database")->required()->check(CLI::ExistingFile);
+  app.add_option("--out", o.out, "folder for the PNGs")->required();
+  app.add_option("--spd", o.spd_root, "dataset root (default: the one recorded in the work database)");
+  add_filters(app, o.filter);
+  app.add_flag("--per-frame", o.per_frame, "one sheet per frame with its 16 QA records");
+  app.add_option("--width", o.width, "sheet width")->capture_default_str();
+  app.add_option("--height", o.height, "sheet height")->capture_default_str();
+  CLI11_PARSE(app, argc, argv);
+  o.log = stderr;
+  review::render_review_sheets(o);  // it logs progress and the summary
+  return 0;
+}
 
 }  // namespace covlm::cli

@@ -275,6 +275,15 @@ TEST_F(SheetRender, SameDataGivesIdenticalPixels) {
   EXPECT_EQ(cv::norm(first, again, cv::NORM_INF), 0);
 }
 
+TEST_F(SheetRender, TwoRenderersAliveAtOnceDrawTheSame) {
+  const SheetData a = annotated_sheet();
+  const cv::Mat first = renderer().render(a);
+  OffscreenRenderer second;  // its own EGL and ImGui contexts beside the fixture's
+  const cv::Mat other = second.render(a);
+  EXPECT_EQ(cv::norm(first, other, cv::NORM_INF), 0);
+  EXPECT_EQ(cv::norm(first, renderer().render(a), cv::NORM_INF), 0);
+}
+
 TEST_F(SheetRender, ImagesSharedBySheetsAreUploadedOnce) {
   renderer().clear_texture_cache();
   const OffscreenStats before = renderer().stats();

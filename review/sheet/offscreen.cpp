@@ -277,6 +277,9 @@ class ImGuiSession {
   explicit ImGuiSession(bool load_fonts) {
     IMGUI_CHECKVERSION();
     context_ = ImGui::CreateContext();
+    // CreateContext makes the new context current only when none is: a second renderer would
+    // otherwise set up the first one's context.
+    ImGui::SetCurrentContext(context_);
     ImGuiIO& io = ImGui::GetIO();
     io.IniFilename = nullptr;  // no imgui.ini beside the sheets
     io.LogFilename = nullptr;

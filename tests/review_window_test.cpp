@@ -1,0 +1,453 @@
+// The review window (review/window/review_window.h): the key handling driven directly through
+// ReviewController, and the real window under Xvfb driven by synthetic key presses (xdotool),
+// both checked against the decisions in the work database.
+#include <gtest/gtest.h>
+
+#include <fcntl.h>
+#include <poll.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "builder/build.h"
+#include "db/drafts_db.h"
+#include "db/review_db.h"
+#include "db/work_db.h"
+#include "review/window/review_window.h"
+#include "tests/fixtures.h"
+
+namespace covlm::review {
+namespace {
+namespace fs = std::filesystem;
+using K = ReviewInput::Key;
+
+synth::SynthOptions review_tree_options() {
+  synth::SynthOptions o;
+  o.seed = 23;
+  o.sequences = 1;
+  o.frames = 40;
+  o.width = 640;
+  o.height = 384;
+  o.images = synth::ImageMode::KeyFrames;
+  return o;
+}
+
+fs::path spd_root() { return testing::generated_tree("review-sheets", review_tree_options()) / "V2X-Seq-SPD"; }
+
+fs::path built_db() {
+  static fs::path built;
+  if (built.empty()) {
+    built = testing::temp_dir("review-window-built") / "work.db";
+    BuildOptions b;
+    b.spd_root = spd_root();
+    b.work_db = built;
+    b.stages = {"keyframes", "evidence", "planning", "cdqa", "drafts", "checks"};
+    b.drafts.drafter = "offline";
+    b.log = nullptr;
+    b.drafts.log = nullptr;
+    run_build(b);
+  }
+  return built;
+}
+
+fs::path fresh_db(const std::string& name) {
+  const fs::path out = testing::temp_dir("review-window-" + name) / "work.db";
+  fs::copy_file(built_db(), out);
+  return out;
+}
+
+// Three items of the first frame: its description and two QA records.
+std::vector<std::string> three_items(db::WorkDb& w) {
+  const std::string s = w.frames().front().sample_id;
+  return {db::item_id_for(s, "L2"), db::item_id_for(s, "L3", "relative_distance_1"),
+          db::item_id_for(s, "L3", "maneuver_choice")};
+}
+
+ReviewWindowOptions options_for(const fs::path& db, const std::vector<std::string>& items, const std::string& reviewer) {
+  ReviewWindowOptions o;
+  o.work_db = db;
+  o.spd_root = spd_root();
+  o.reviewer = reviewer;
+  o.item_ids = items;
+  o.log = nullptr;
+  return o;
+}
+
+void type(ReviewController& c, const std::string& s) {
+  for (char ch : s) c.handle(ReviewInput::typed(static_cast<char32_t>(ch)));
+}
+
+std::vector<db::Decision> decisions_of(db::WorkDb& w, const std::string& reviewer, bool audit = false) {
+  std::vector<db::Decision> out;
+  for (auto& d : db::decisions(w.conn(), "", audit))
+    if (d.reviewer == reviewer) out.push_back(std::move(d));
+  return out;
+}
+
+TEST(ReviewController, PassAndRejectAreRecordedBeforeTheNextItem) {
+  const fs::path path = fresh_db("controller");
+  db::WorkDb w(path);
+  const auto items = three_items(w);
+  ReviewController c(w, spd_root(), options_for(path, items, "ana"));
+  ASSERT_EQ(c.size(), 3u);
+  EXPECT_EQ(c.item_id(), items[0]);
+  EXPECT_EQ(c.sheet().item_id, items[0]);
+  EXPECT_NE(c.sheet().footer.find("item 1 / 3 | reviewer ana | done 0 / 3"), std::string::npos) << c.sheet().footer;
+
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::P)));
+  ASSERT_EQ(decisions_of(w, "ana").size(), 1u);  // committed by the time the next item is up
+  EXPECT_EQ(c.item_id(), items[1]);
+
+  // A reject needs a category: Enter without one stays in the category step.
+  c.handle(ReviewInput::press(K::R));
+  c.handle(ReviewInput::typed(U'r'));
+  EXPECT_EQ(c.mode(), ReviewController::Mode::Categories);
+  EXPECT_FALSE(c.handle(ReviewInput::press(K::Enter)));
+  EXPECT_TRUE(c.message_is_error());
+  EXPECT_EQ(c.mode(), ReviewController::Mode::Categories);
+  c.handle(ReviewInput::number(2));
+  c.handle(ReviewInput::number(5));
+  c.handle(ReviewInput::number(3));
+  c.handle(ReviewInput::number(3));  // toggled off again
+  c.handle(ReviewInput::number(9));  // no such category
+  EXPECT_EQ(c.categories(), (std::set<int>{2, 5}));
+  c.handle(ReviewInput::press(K::Enter));
+  EXPECT_EQ(c.mode(), ReviewController::Mode::RejectNote);
+  type(c, "box on the wrong carX");
+  c.handle(ReviewInput::press(K::Backspace));
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::Enter)));
+  EXPECT_EQ(c.item_id(), items[2]);
+
+  const auto ds = decisions_of(w, "ana");
+  ASSERT_EQ(ds.size(), 2u);
+  EXPECT_EQ(ds[0].item_id, items[0]);
+  EXPECT_EQ(ds[0].verdict, "pass");
+  EXPECT_EQ(ds[0].version_no, 1);
+  EXPECT_EQ(ds[0].source, "window");
+  EXPECT_EQ(ds[1].item_id, items[1]);
+  EXPECT_EQ(ds[1].verdict, "reject");
+  EXPECT_EQ(ds[1].categories, (std::vector<std::string>{"critical_objects", "image_grounding"}));
+  EXPECT_EQ(ds[1].note, "box on the wrong car");
+  EXPECT_EQ(c.done(), 2u);
+
+  // Back shows the rejected item with its new status; Esc in a step cancels, in browsing quits.
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::Left)));
+  EXPECT_EQ(c.sheet().status, "reject");
+  c.handle(ReviewInput::press(K::R));
+  c.handle(ReviewInput::number(1));
+  c.handle(ReviewInput::press(K::Escape));
+  EXPECT_EQ(c.mode(), ReviewController::Mode::Browse);
+  EXPECT_FALSE(c.quit());
+  EXPECT_EQ(decisions_of(w, "ana").size(), 2u);
+  c.handle(ReviewInput::press(K::Escape));
+  EXPECT_TRUE(c.quit());
+}
+
+TEST(ReviewController, EditSavesACorrectedVersion) {
+  const fs::path path = fresh_db("edit");
+  db::WorkDb w(path);
+  const auto items = three_items(w);
+  ReviewController c(w, spd_root(), options_for(path, items, "ben"));
+  c.handle(ReviewInput::press(K::E));
+  ASSERT_EQ(c.mode(), ReviewController::Mode::Edit);
+  nlohmann::json content = nlohmann::json::parse(c.edit_buffer());
+  ASSERT_TRUE(content.contains("ego_view"));
+
+  c.edit_buffer() = "{ not json";
+  EXPECT_FALSE(c.handle(ReviewInput::press(K::Enter, true)));
+  EXPECT_EQ(c.mode(), ReviewController::Mode::Edit);
+  EXPECT_FALSE(c.edit_error().empty());
+  EXPECT_EQ(db::current_version(w.conn(), items[0])->version_no, 1);
+
+  content["ego_view"] = "A corrected description of the ego view.";
+  c.edit_buffer() = content.dump(2);
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::Enter, true)));
+  EXPECT_EQ(c.mode(), ReviewController::Mode::Browse);
+  const auto v = db::current_version(w.conn(), items[0]);
+  ASSERT_TRUE(v);
+  EXPECT_EQ(v->version_no, 2);
+  EXPECT_EQ(v->origin, "corrected");
+  EXPECT_EQ(v->author, "ben");
+  EXPECT_EQ(nlohmann::json::parse(v->content_json)["ego_view"].get<std::string>(),
+            "A corrected description of the ego view.");
+  EXPECT_FALSE(v->checks.empty());  // the checks ran on the correction
+  EXPECT_EQ(c.item_id(), items[0]);  // stays: the correction is judged next
+  EXPECT_EQ(c.sheet().status, "pending");
+  EXPECT_NE(c.sheet().layer.find("version 2"), std::string::npos);
+
+  // A pass now judges version 2.
+  c.handle(ReviewInput::press(K::P));
+  const auto ds = decisions_of(w, "ben");
+  ASSERT_EQ(ds.size(), 1u);
+  EXPECT_EQ(ds[0].version_no, 2);
+}
+
+TEST(ReviewController, RegenerateJumpAndAudit) {
+  const fs::path path = fresh_db("regen");
+  db::WorkDb w(path);
+  const auto items = three_items(w);
+  ReviewController c(w, spd_root(), options_for(path, items, "cy"));
+  // G's own character must not land in the note.
+  c.handle(ReviewInput::press(K::G));
+  c.handle(ReviewInput::typed(U'g'));
+  type(c, "name the van");
+  EXPECT_EQ(c.text(), "name the van");
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::Enter)));
+  const auto open = db::open_regeneration_requests(w.conn());
+  ASSERT_EQ(open.size(), 1u);
+  EXPECT_EQ(open[0].item_id, items[0]);
+  EXPECT_EQ(open[0].note, "name the van");
+  EXPECT_EQ(open[0].reviewer, "cy");
+  EXPECT_EQ(c.item_id(), items[1]);
+
+  c.handle(ReviewInput::press(K::J));
+  c.handle(ReviewInput::typed(U'j'));
+  type(c, "3");
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::Enter)));
+  EXPECT_EQ(c.item_id(), items[2]);
+  c.handle(ReviewInput::press(K::J));
+  type(c, items[0]);
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::Enter)));
+  EXPECT_EQ(c.item_id(), items[0]);
+  c.handle(ReviewInput::press(K::J));
+  type(c, "no_such_item");
+  EXPECT_FALSE(c.handle(ReviewInput::press(K::Enter)));
+  EXPECT_TRUE(c.message_is_error());
+  EXPECT_EQ(c.item_id(), items[0]);
+  EXPECT_TRUE(decisions_of(w, "cy").empty());
+
+  // The audit records apart, on version 1, and hides the review status.
+  ReviewWindowOptions ao = options_for(path, {items[1]}, "dee");
+  ao.audit = true;
+  ReviewController a(w, spd_root(), ao);
+  EXPECT_EQ(a.sheet().status, "audit");
+  a.handle(ReviewInput::press(K::R));
+  a.handle(ReviewInput::number(4));
+  a.handle(ReviewInput::press(K::Enter));
+  a.handle(ReviewInput::press(K::Enter));
+  const auto audit = decisions_of(w, "dee", true);
+  ASSERT_EQ(audit.size(), 1u);
+  EXPECT_TRUE(audit[0].audit);
+  EXPECT_EQ(audit[0].version_no, 1);
+  EXPECT_EQ(audit[0].categories, std::vector<std::string>{"action"});
+  EXPECT_TRUE(decisions_of(w, "dee", false).empty());
+
+  EXPECT_THROW({ ReviewController r(w, spd_root(), options_for(path, {"val_000000.L9"}, "cy")); }, db::ReviewError);
+  EXPECT_THROW({ ReviewController r(w, spd_root(), options_for(path, items, "no spaces")); }, db::ReviewError);
+}
+
+// ---------------------------------------------------------------------------------------------
+// Under Xvfb
+
+bool on_path(const std::string& tool) {
+  const char* path = std::getenv("PATH");
+  std::stringstream ss(path ? path : "/usr/bin:/bin");
+  std::string dir;
+  while (std::getline(ss, dir, ':'))
+    if (!dir.empty() && ::access((fs::path(dir) / tool).c_str(), X_OK) == 0) return true;
+  return false;
+}
+
+struct Spawned {
+  pid_t pid = -1;
+  ~Spawned() { stop(); }
+  void stop() {
+    if (pid <= 0) return;
+    ::kill(pid, SIGTERM);
+    ::waitpid(pid, nullptr, 0);
+    pid = -1;
+  }
+  // Exit code, or -1 if it did not end in time (then it is killed).
+  int wait_for(double seconds) {
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+    while (pid > 0) {
+      int status = 0;
+      const pid_t r = ::waitpid(pid, &status, WNOHANG);
+      if (r == pid) {
+        pid = -1;
+        return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+      }
+      if (std::chrono::steady_clock::now() > deadline) {
+        ::kill(pid, SIGKILL);
+        ::waitpid(pid, nullptr, 0);
+        pid = -1;
+        return -1;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    return -1;
+  }
+};
+
+// Runs argv with extra environment variables, output to `log` (appended).
+pid_t spawn(const std::vector<std::string>& argv, const std::vector<std::pair<std::string, std::string>>& env,
+            const fs::path& log) {
+  const pid_t pid = ::fork();
+  if (pid != 0) return pid;
+  for (const auto& [k, v] : env) ::setenv(k.c_str(), v.c_str(), 1);
+  const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+  if (fd >= 0) {
+    ::dup2(fd, 1);
+    ::dup2(fd, 2);
+  }
+  std::vector<char*> args;
+  for (const auto& a : argv) args.push_back(const_cast<char*>(a.c_str()));
+  args.push_back(nullptr);
+  ::execvp(args[0], args.data());
+  ::_exit(127);
+}
+
+// An X server on a display number it picks itself (-displayfd), so parallel tests never race
+// for one.
+class Xvfb {
+ public:
+  explicit Xvfb(const fs::path& log) {
+    int fds[2];
+    if (::pipe(fds) != 0) return;
+    server_.pid = spawn({"Xvfb", "-displayfd", std::to_string(fds[1]), "-screen", "0", "1920x1080x24", "-nolisten",
+                         "tcp"},
+                        {}, log);
+    ::close(fds[1]);
+    std::string number;
+    pollfd p{fds[0], POLLIN, 0};
+    const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+    while (std::chrono::steady_clock::now() < deadline) {
+      if (::poll(&p, 1, 100) <= 0) continue;
+      char ch = 0;
+      if (::read(fds[0], &ch, 1) != 1) break;
+      if (ch == '\n') break;
+      number += ch;
+    }
+    ::close(fds[0]);
+    if (!number.empty()) display_ = ":" + number;
+  }
+  const std::string& display() const { return display_; }
+
+ private:
+  Spawned server_;
+  std::string display_;
+};
+
+class XdoTool {
+ public:
+  XdoTool(std::string display, fs::path log) : display_(std::move(display)), log_(std::move(log)) {}
+  int run(std::vector<std::string> args, double timeout_s = 10) {
+    args.insert(args.begin(), "xdotool");
+    Spawned s;
+    s.pid = spawn(args, {{"DISPLAY", display_}}, log_);
+    return s.wait_for(timeout_s);
+  }
+  // Waits until the review window's title matches (it names the item and its place).
+  bool wait_title(const std::string& regex) { return run({"search", "--sync", "--name", regex}) == 0; }
+  // Focuses the window (there is no window manager, so no windowactivate), then types through
+  // XTEST into whatever has the focus: real key events, as a keyboard gives. (A key command
+  // chained after the search would use XSendEvent to that window instead.)
+  bool keys(const std::vector<std::string>& keys) {
+    std::vector<std::string> args{"key", "--delay", "60"};
+    args.insert(args.end(), keys.begin(), keys.end());
+    return focus() && run(args) == 0;
+  }
+  bool type(const std::string& text) { return focus() && run({"type", "--delay", "40", text}) == 0; }
+
+ private:
+  bool focus() { return run({"search", "--name", "^covlm review", "windowfocus", "--sync"}) == 0; }
+
+  std::string display_;
+  fs::path log_;
+};
+
+std::string file_text(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+constexpr const char* kChildTest = "ReviewWindowChild.RunsTheWindowWhenLaunchedByTheXvfbTest";
+
+// The window runs in a fresh process (this test binary again, filtered to the helper below): a
+// forked copy of a process whose thread pools (OpenCV, llvmpipe) are running is not safe to
+// draw in.
+TEST(ReviewWindowXvfb, KeysRecordTheExpectedDecisions) {
+  if (!on_path("Xvfb") || !on_path("xdotool"))
+    GTEST_SKIP() << "needs Xvfb and xdotool on PATH (Debian: apt-get install xvfb xdotool)";
+  const fs::path path = fresh_db("xvfb");
+  std::vector<std::string> items;
+  {
+    db::WorkDb w(path);
+    items = three_items(w);
+  }
+  const fs::path logs = testing::temp_dir("review-window-xvfb-logs");
+  Xvfb x(logs / "xvfb.log");
+  ASSERT_FALSE(x.display().empty()) << "Xvfb did not start: " << file_text(logs / "xvfb.log");
+
+  std::string ids;
+  for (const auto& id : items) ids += (ids.empty() ? "" : ",") + id;
+  Spawned window;
+  window.pid = spawn({"/proc/self/exe", std::string("--gtest_filter=") + kChildTest},
+                     {{"DISPLAY", x.display()},
+                      {"LIBGL_ALWAYS_SOFTWARE", "1"},
+                      {"COVLM_REVIEW_WINDOW_DB", path.string()},
+                      {"COVLM_REVIEW_WINDOW_SPD", spd_root().string()},
+                      {"COVLM_REVIEW_WINDOW_ITEMS", ids}},
+                     logs / "window.log");
+  XdoTool xdo(x.display(), logs / "xdotool.log");
+  auto context = [&] { return "window log:\n" + file_text(logs / "window.log") + "\nxdotool log:\n" + file_text(logs / "xdotool.log"); };
+
+  ASSERT_TRUE(xdo.wait_title("^covlm review - xvfb-ana - .*\\(1/3\\)$")) << context();
+  ASSERT_TRUE(xdo.keys({"p"})) << context();
+  ASSERT_TRUE(xdo.wait_title("\\(2/3\\)$")) << context();
+  ASSERT_TRUE(xdo.keys({"r", "2", "5", "Return"})) << context();
+  ASSERT_TRUE(xdo.type("wrong box")) << context();
+  ASSERT_TRUE(xdo.keys({"Return"})) << context();
+  ASSERT_TRUE(xdo.wait_title("\\(3/3\\)$")) << context();
+  ASSERT_TRUE(xdo.keys({"b"})) << context();
+  ASSERT_TRUE(xdo.wait_title("\\(2/3\\)$")) << context();
+  ASSERT_TRUE(xdo.keys({"q"})) << context();
+  ASSERT_EQ(window.wait_for(10), 0) << context();
+
+  db::WorkDb w(path);
+  const auto ds = decisions_of(w, "xvfb-ana");
+  ASSERT_EQ(ds.size(), 2u) << context();
+  EXPECT_EQ(ds[0].item_id, items[0]);
+  EXPECT_EQ(ds[0].verdict, "pass");
+  EXPECT_TRUE(ds[0].categories.empty());
+  EXPECT_EQ(ds[0].version_no, 1);
+  EXPECT_EQ(ds[0].source, "window");
+  EXPECT_FALSE(ds[0].audit);
+  EXPECT_EQ(ds[1].item_id, items[1]);
+  EXPECT_EQ(ds[1].verdict, "reject");
+  EXPECT_EQ(ds[1].categories, (std::vector<std::string>{"critical_objects", "image_grounding"}));
+  EXPECT_EQ(ds[1].note, "wrong box");
+  EXPECT_EQ(ds[1].version_no, 1);
+  EXPECT_EQ(ds[1].round, 1);
+  EXPECT_EQ(db::item_status(w.conn(), items[1])->status, "reject");
+  EXPECT_EQ(db::item_status(w.conn(), items[2])->status, "pending");
+}
+
+TEST(ReviewWindowChild, RunsTheWindowWhenLaunchedByTheXvfbTest) {
+  const char* db = std::getenv("COVLM_REVIEW_WINDOW_DB");
+  if (!db) GTEST_SKIP() << "the window process of ReviewWindowXvfb; runs only when that test starts it";
+  ReviewWindowOptions o;
+  o.work_db = db;
+  o.spd_root = std::getenv("COVLM_REVIEW_WINDOW_SPD");
+  o.reviewer = "xvfb-ana";
+  std::stringstream ss(std::getenv("COVLM_REVIEW_WINDOW_ITEMS"));
+  for (std::string id; std::getline(ss, id, ',');) o.item_ids.push_back(id);
+  o.log = stderr;
+  EXPECT_EQ(run_review_window(o), 0);
+}
+
+}  // namespace
+}  // namespace covlm::review

@@ -6,6 +6,7 @@
 // `_res` that Eigen uses as a parameter name.
 #include "builder/build.h"
 #include "builder/drafts/drafting.h"
+#include "builder/util/sha256.h"
 #include "db/drafts_db.h"
 #include "db/request_cache.h"
 #include "db/stats.h"
@@ -43,6 +44,7 @@ struct Seen {
   std::string schema;  // response_format.json_schema.name
   std::string text;    // all text parts, joined
   std::string auth;    // Authorization header
+  std::string body_sha256;  // of the whole body: the same request, images included
   int n = 0;           // 1-based arrival number
 };
 
@@ -112,6 +114,7 @@ class ModelServer {
         if (p.value("type", "") == "text") s.text += p.value("text", "") + "\n";
     }
     s.auth = req.get_header_value("Authorization");
+    s.body_sha256 = sha256_hex(req.body);
     Script script;
     {
       std::lock_guard<std::mutex> l(m_);
@@ -517,24 +520,29 @@ TEST(Drafting, KilledRunResumesWithNoDuplicateAndNoLostDraft) {
   kill(pid, SIGKILL);
   EXPECT_EQ(wait_exit(pid), 128 + SIGKILL);
   const int before = server.requests();
-  int64_t kept = 0;
+  int64_t kept = 0, answers_committed = 0;
   {
     db::WorkDb w(dbp);
     kept = count(w, "SELECT COUNT(*) FROM item_versions");
+    answers_committed = count(w, "SELECT COUNT(*) FROM request_cache");
   }
+  // Answers the server gave that the killed run had not committed: those in flight, and those a
+  // poll turn had handed over but the loop had not stored yet.
+  const int64_t uncommitted = before - answers_committed;
+  EXPECT_LE(uncommitted, 8);
   EXPECT_GT(kept, 10);
   EXPECT_EQ(wait_exit(spawn_covlm(args, log)), 0) << slurp(log);
   db::WorkDb w(dbp);
   const int64_t items = count(w, "SELECT COUNT(*) FROM items");
   EXPECT_EQ(count(w, "SELECT COUNT(*) FROM item_versions"), items);
   EXPECT_EQ(count(w, "SELECT COUNT(DISTINCT item_id) FROM item_versions"), items);
-  // What was answered and committed before the kill is never asked again: only the requests in
-  // flight at the kill (at most 4) are repeated.
+  // What was answered and committed before the kill is never asked again: only the answers it
+  // had not committed are asked for a second time.
   std::map<std::string, int> asked;
-  for (const auto& s : server.seen()) ++asked[s.text];
+  for (const auto& s : server.seen()) ++asked[s.body_sha256];
   int repeated = 0;
   for (const auto& [text, n] : asked) repeated += n - 1;
-  EXPECT_LE(repeated, 4);
+  EXPECT_LE(repeated, uncommitted);
   EXPECT_GT(server.requests(), before);
 }
 

@@ -241,7 +241,11 @@ std::vector<ItemStatus> item_statuses(Connection& c, const StatusFilter& f) {
   // Each reviewer's latest main-review verdict on the current version.
   std::map<std::string, std::map<std::string, std::string>> latest;  // item -> reviewer -> verdict
   {
-    Statement s(c, "SELECT item_id, version_no, reviewer, verdict FROM decisions WHERE audit = 0 ORDER BY decision_id");
+    // One frame's status (the window, a sheet) must not read every decision of the database.
+    Statement s(c, "SELECT d.item_id, d.version_no, d.reviewer, d.verdict FROM decisions d "
+                   "WHERE d.audit = 0 AND (?1 = '' OR d.item_id IN (SELECT item_id FROM items WHERE sample_id = ?1)) "
+                   "ORDER BY d.decision_id");
+    s.bind(1, f.sample_id);
     while (s.step()) {
       auto it = index.find(s.text(0));
       if (it == index.end() || out[it->second].version_no != s.integer(1)) continue;

@@ -6,6 +6,7 @@
 #include <map>
 #include <mutex>
 
+#include "builder/build.h"
 #include "builder/synth/tree.h"
 
 namespace covlm::testing {
@@ -50,6 +51,31 @@ fs::path generated_tree(const std::string& key, const synth::SynthOptions& optio
   o.force = true;
   synth::generate_tree(o, out);
   made[key] = out;
+  return out;
+}
+
+fs::path drafted_work_db(const std::string& key, const synth::SynthOptions& options, const std::string& copy_name) {
+  static std::mutex m;
+  static std::map<std::string, fs::path> built;
+  fs::path source;
+  {
+    std::lock_guard<std::mutex> lock(m);
+    fs::path& b = built[key];
+    if (b.empty()) {
+      BuildOptions o;
+      o.spd_root = generated_tree(key, options) / "V2X-Seq-SPD";
+      o.work_db = temp_dir("drafted-" + key) / "work.db";
+      o.stages = {"keyframes", "evidence", "planning", "cdqa", "drafts", "checks"};
+      o.drafts.drafter = "offline";
+      o.log = nullptr;
+      o.drafts.log = nullptr;
+      run_build(o);
+      b = o.work_db;
+    }
+    source = b;
+  }
+  const fs::path out = temp_dir(copy_name) / "work.db";
+  fs::copy_file(source, out);
   return out;
 }
 

@@ -15,4 +15,9 @@ std::filesystem::path temp_dir(const std::string& name);
 // OUT folder holding V2X-Seq-SPD/ and ground-truth/, generated once per `key`.
 std::filesystem::path generated_tree(const std::string& key, const synth::SynthOptions& options);
 
+// A work database with the rule stages and offline drafts of generated_tree(key, options), built
+// once per key; each call returns a fresh copy in temp_dir(copy_name).
+std::filesystem::path drafted_work_db(const std::string& key, const synth::SynthOptions& options,
+                                      const std::string& copy_name);
+
 }  // namespace covlm::testing

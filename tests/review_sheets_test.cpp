@@ -43,27 +43,8 @@ synth::SynthOptions review_tree_options() {
 
 fs::path spd_root() { return testing::generated_tree("review-sheets", review_tree_options()) / "V2X-Seq-SPD"; }
 
-// The rule stages and offline drafts, built once per process and copied for each test.
-fs::path built_db() {
-  static fs::path built;
-  if (built.empty()) {
-    built = testing::temp_dir("review-sheets-built") / "work.db";
-    BuildOptions b;
-    b.spd_root = spd_root();
-    b.work_db = built;
-    b.stages = {"keyframes", "evidence", "planning", "cdqa", "drafts", "checks"};
-    b.drafts.drafter = "offline";
-    b.log = nullptr;
-    b.drafts.log = nullptr;
-    run_build(b);
-  }
-  return built;
-}
-
 fs::path fresh_db(const std::string& name) {
-  const fs::path out = testing::temp_dir("review-sheets-" + name) / "work.db";
-  fs::copy_file(built_db(), out);
-  return out;
+  return testing::drafted_work_db("review-sheets", review_tree_options(), "review-sheets-" + name);
 }
 
 // A key frame with both pictures on disk, for the pixel checks.

@@ -31,8 +31,14 @@ struct FrameContext {
 
   const IdentifiedObject* by_token(const std::string& token) const;
   const IdentifiedObject* by_id(const std::string& id) const;
-  bool is_cp_example() const { return frame.complete_horizon && plan && plan->complete; }
+  bool is_cp_example() const;
 };
+
+// A CP example gets an L4 rationale: a complete horizon and a complete plan.
+inline bool is_cp_example(const FrameRecord& f, const std::optional<PlanningTarget>& plan) {
+  return f.complete_horizon && plan && plan->complete;
+}
+inline bool FrameContext::is_cp_example() const { return drafts::is_cp_example(frame, plan); }
 
 // The objects hold pointers into `objects`: a FrameContext is not copied after loading.
 std::unique_ptr<FrameContext> load_frame_context(db::WorkDb& db, const FrameRecord& frame);

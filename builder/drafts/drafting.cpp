@@ -50,15 +50,14 @@ bool wants(const DraftOptions& o, const char* layer) {
   return std::find(o.layers.begin(), o.layers.end(), layer) != o.layers.end();
 }
 
-// The items of every frame, in frame order: L2, the 16 L3 records, and L4 for CP examples.
-std::vector<db::Item> items_of(const drafts::FrameContext& ctx) {
+// The items of a frame: L2, the 16 L3 records, and L4 for a CP example.
+std::vector<db::Item> items_of(const FrameRecord& f, const std::vector<CdqaItem>& cdqa, bool cp_example) {
   std::vector<db::Item> out;
-  const std::string& s = ctx.frame.sample_id;
+  const std::string& s = f.sample_id;
   out.push_back({db::item_id_for(s, "L2"), "L2", s, "", 0});
-  for (size_t i = 0; i < ctx.cdqa.size(); ++i)
-    out.push_back({db::item_id_for(s, "L3", ctx.cdqa[i].template_id), "L3", s, ctx.cdqa[i].template_id,
-                   static_cast<int>(i)});
-  if (ctx.is_cp_example()) out.push_back({db::item_id_for(s, "L4"), "L4", s, "", 0});
+  for (size_t i = 0; i < cdqa.size(); ++i)
+    out.push_back({db::item_id_for(s, "L3", cdqa[i].template_id), "L3", s, cdqa[i].template_id, static_cast<int>(i)});
+  if (cp_example) out.push_back({db::item_id_for(s, "L4"), "L4", s, "", 0});
   return out;
 }
 
@@ -181,9 +180,9 @@ class Drafter {
     std::vector<std::pair<size_t, std::vector<db::Item>>> todo;  // frame index, its undrafted items
     {
       db::Transaction tx(db_.conn());
-      for (size_t i = 0; i < frames.size(); ++i) {
-        auto ctx = drafts::load_frame_context(db_, frames[i]);
-        db::upsert_items(db_.conn(), items_of(*ctx));
+      for (const FrameRecord& f : frames) {
+        const auto plan = db_.plan(f.sample_id);
+        db::upsert_items(db_.conn(), items_of(f, db_.cdqa_items(f.sample_id), drafts::is_cp_example(f, plan)));
       }
       tx.commit();
     }

@@ -202,17 +202,18 @@ std::optional<int> ReviewController::decision_version(const Entry& e) {
   return 1;
 }
 
-bool ReviewController::commit_pass() {
-  load_current();
-  Entry& e = current();
-  const auto v = decision_version(e);
-  if (!v) return false;
+// Pass and reject alike: the decision on the version shown, committed before anything moves on.
+bool ReviewController::record(const Entry& e, int version, db::Verdict verdict) {
   db::DecisionInput d;
   d.item_id = e.status.item_id;
   d.reviewer = reviewer_;
-  d.verdict = db::Verdict::Pass;
+  d.verdict = verdict;
+  if (verdict == db::Verdict::Reject) {
+    for (int n : categories_) d.categories.push_back(std::to_string(n));
+    d.note = trimmed(text_);
+  }
   d.source = "window";
-  d.version_no = *v;
+  d.version_no = version;
   d.audit = audit_;
   try {
     db::record_decision(db_.conn(), d);
@@ -220,9 +221,17 @@ bool ReviewController::commit_pass() {
     set_message(std::string("not recorded: ") + ex.what(), true);
     return false;
   }
-  decided_[d.item_id].insert(*v);
+  decided_[d.item_id].insert(version);
+  return true;
+}
+
+bool ReviewController::commit_pass() {
+  load_current();
+  Entry& e = current();
+  const auto v = decision_version(e);
+  if (!v || !record(e, *v, db::Verdict::Pass)) return false;
   ++passes_;
-  set_message("pass recorded for " + d.item_id + " (version " + std::to_string(*v) + ")", false);
+  set_message("pass recorded for " + e.status.item_id + " (version " + std::to_string(*v) + ")", false);
   return advance();
 }
 
@@ -234,28 +243,13 @@ bool ReviewController::commit_reject() {
     mode_ = Mode::Browse;
     return false;
   }
-  db::DecisionInput d;
-  d.item_id = e.status.item_id;
-  d.reviewer = reviewer_;
-  d.verdict = db::Verdict::Reject;
-  for (int n : categories_) d.categories.push_back(std::to_string(n));
-  d.note = trimmed(text_);
-  d.source = "window";
-  d.version_no = *v;
-  d.audit = audit_;
-  try {
-    db::record_decision(db_.conn(), d);
-  } catch (const std::exception& ex) {
-    // Stays in the note field: Enter tries again, Esc gives up.
-    set_message(std::string("not recorded: ") + ex.what(), true);
-    return false;
-  }
-  decided_[d.item_id].insert(*v);
+  // On failure it stays in the note field: Enter tries again, Esc gives up.
+  if (!record(e, *v, db::Verdict::Reject)) return false;
   ++rejects_;
   mode_ = Mode::Browse;
   std::string cats;
-  for (const auto& k : d.categories) cats += (cats.empty() ? "" : ", ") + k;
-  set_message("reject recorded for " + d.item_id + " (categories " + cats + ")", false);
+  for (int n : categories_) cats += (cats.empty() ? "" : ", ") + std::to_string(n);
+  set_message("reject recorded for " + e.status.item_id + " (categories " + cats + ")", false);
   return advance();
 }
 

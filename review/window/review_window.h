@@ -104,6 +104,7 @@ class ReviewController {
   bool go_to(size_t i);
   bool advance();
   void set_message(std::string m, bool error);
+  bool record(const Entry& e, int version, db::Verdict verdict);
   bool commit_pass();
   bool commit_reject();
   bool commit_edit();

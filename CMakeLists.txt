@@ -44,7 +44,9 @@ target_include_directories(covlm_core PUBLIC ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_
 target_compile_options(covlm_core PRIVATE ${COVLM_WARNINGS})
 # Eigen and OpenCV headers trip our stricter warnings; they are system headers to us.
 target_include_directories(covlm_core SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
-target_compile_definitions(covlm_core PRIVATE
+# Absolute paths are compiled into the one file that needs them, so the other objects do not
+# depend on where the checkout lives.
+set_source_files_properties(builder/paths.cpp PROPERTIES COMPILE_DEFINITIONS
     COVLM_DEFAULT_TEMPLATES_DIR="${CMAKE_SOURCE_DIR}/templates")
 target_link_libraries(covlm_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
     simdjson::simdjson OpenSSL::Crypto SQLite::SQLite3 ${OpenCV_LIBS} Threads::Threads
@@ -72,9 +74,13 @@ add_executable(covlm_tests ${COVLM_TEST_SOURCES})
 target_compile_options(covlm_tests PRIVATE ${COVLM_WARNINGS})
 target_link_libraries(covlm_tests PRIVATE covlm_core covlm_sheet GTest::gtest GTest::gtest_main
     PkgConfig::HTTPLIB)
-target_compile_definitions(covlm_tests PRIVATE
-    COVLM_BINARY="$<TARGET_FILE:covlm>" COVLM_SHARED_DIR="${CMAKE_SOURCE_DIR}/../shared"
-    COVLM_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+# The tests' paths live in one generated header; only the files that include it depend on them.
+file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/generated/covlm/test_paths.h CONTENT
+"#pragma once
+#define COVLM_BINARY \"$<TARGET_FILE:covlm>\"
+#define COVLM_SHARED_DIR \"${CMAKE_SOURCE_DIR}/../shared\"
+#define COVLM_SOURCE_DIR \"${CMAKE_SOURCE_DIR}\"
+")
 add_dependencies(covlm_tests covlm)
 include(GoogleTest)
 gtest_discover_tests(covlm_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)

@@ -4,6 +4,7 @@
 // offline drafter. The kill test runs the covlm binary and kills it mid-run.
 // The project headers (Eigen among them) come before httplib: its <resolv.h> defines a macro
 // `_res` that Eigen uses as a parameter name.
+#include "covlm/test_paths.h"
 #include "builder/build.h"
 #include "builder/drafts/drafting.h"
 #include "builder/util/sha256.h"

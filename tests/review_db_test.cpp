@@ -9,6 +9,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 
+#include "covlm/test_paths.h"
 #include "builder/build.h"
 #include "db/drafts_db.h"
 #include "db/review_db.h"

@@ -16,6 +16,7 @@
 #include <string>
 #include <vector>
 
+#include "covlm/test_paths.h"
 #include "builder/spd/reader.h"
 #include "builder/spd/summary.h"
 #include "builder/spd/transforms.h"

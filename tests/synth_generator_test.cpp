@@ -19,6 +19,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "covlm/test_paths.h"
 #include "builder/spd/reader.h"
 #include "builder/spd/transforms.h"
 #include "builder/synth/generate.h"

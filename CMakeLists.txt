@@ -33,46 +33,105 @@ pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 
 configure_file(cli/version.h.in ${CMAKE_BINARY_DIR}/generated/covlm/version.h @ONLY)
 
-# One library per top-level module; data flows builder -> db -> review -> exports.
-file(GLOB_RECURSE COVLM_BUILDER_SOURCES CONFIGURE_DEPENDS builder/*.cpp db/*.cpp exports/*.cpp eval/*.cpp
-     review/*.cpp)
-list(FILTER COVLM_BUILDER_SOURCES EXCLUDE REGEX "_test\\.cpp$")
-# The sheet renderer and the review window need a GL stack; they are a library of their own.
-list(FILTER COVLM_BUILDER_SOURCES EXCLUDE REGEX "/review/(sheet|window)/")
-add_library(covlm_core STATIC ${COVLM_BUILDER_SOURCES})
-target_include_directories(covlm_core PUBLIC ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR}/generated)
-target_compile_options(covlm_core PRIVATE ${COVLM_WARNINGS})
+# One library per module, linked in the direction data flows (docs/architecture.md). Each
+# module's files are the globs below; tests/check_module_deps.cmake fails the suite when a file
+# includes a header of a module its library does not link.
+set(COVLM_MODULE_GRAPH "")
+function(covlm_module name)
+  cmake_parse_arguments(M "" "" "GLOBS;EXCLUDE;LINKS;EXTERNAL" ${ARGN})
+  set(files "")
+  foreach(g ${M_GLOBS})
+    file(GLOB found CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/${g})
+    list(APPEND files ${found})
+  endforeach()
+  foreach(x ${M_EXCLUDE})
+    list(FILTER files EXCLUDE REGEX "${x}")
+  endforeach()
+  list(FILTER files EXCLUDE REGEX "_test\\.cpp$")
+  set(sources ${files})
+  list(FILTER sources INCLUDE REGEX "\\.cpp$")
+  add_library(covlm_${name} STATIC ${sources})
+  target_include_directories(covlm_${name} PUBLIC ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR}/generated)
+  target_compile_options(covlm_${name} PRIVATE ${COVLM_WARNINGS})
+  set(links "")
+  foreach(l ${M_LINKS})
+    list(APPEND links covlm_${l})
+  endforeach()
+  target_link_libraries(covlm_${name} PUBLIC ${links} ${M_EXTERNAL})
+  string(REPLACE ";" " " files_str "${files}")
+  string(REPLACE ";" " " links_str "${M_LINKS}")
+  set_property(GLOBAL APPEND_STRING PROPERTY COVLM_MODULE_GRAPH
+      "set(MODULE_${name}_FILES ${files_str})\nset(MODULE_${name}_LINKS ${links_str})\nlist(APPEND MODULES ${name})\n")
+endfunction()
+
 # Eigen and OpenCV headers trip our stricter warnings; they are system headers to us.
-target_include_directories(covlm_core SYSTEM PUBLIC ${OpenCV_INCLUDE_DIRS})
+include_directories(SYSTEM ${OpenCV_INCLUDE_DIRS})
+
+covlm_module(util GLOBS builder/util/*.cpp builder/util/*.h builder/paths.cpp builder/paths.h
+    EXTERNAL nlohmann_json::nlohmann_json OpenSSL::Crypto Threads::Threads)
 # Absolute paths are compiled into the one file that needs them, so the other objects do not
 # depend on where the checkout lives.
 set_source_files_properties(builder/paths.cpp PROPERTIES COMPILE_DEFINITIONS
     COVLM_DEFAULT_TEMPLATES_DIR="${CMAKE_SOURCE_DIR}/templates")
-target_link_libraries(covlm_core PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json
-    simdjson::simdjson OpenSSL::Crypto SQLite::SQLite3 ${OpenCV_LIBS} Threads::Threads
-    CURL::libcurl)
+covlm_module(geometry GLOBS builder/geometry/*.cpp builder/geometry/*.h LINKS util
+    EXTERNAL Eigen3::Eigen)
+covlm_module(spd GLOBS builder/spd/*.cpp builder/spd/*.h LINKS geometry util
+    EXTERNAL simdjson::simdjson)
+# The rules file, the sequence split and the key-frame rule: the parameters every layer reads.
+covlm_module(rules GLOBS builder/rules.* builder/split.* builder/keyframes.* LINKS util)
+covlm_module(synth GLOBS builder/synth/*.cpp builder/synth/*.h LINKS spd geometry rules util
+    EXTERNAL ${OpenCV_LIBS})
+covlm_module(layers GLOBS builder/layers/*.cpp builder/layers/*.h LINKS spd geometry rules util)
+covlm_module(checks GLOBS builder/checks/*.cpp builder/checks/*.h LINKS rules util)
+# The audit's sampling is pure arithmetic on item ids; the audit database stores its draws.
+covlm_module(audit_sample GLOBS review/audit/audit_sample.* LINKS util)
+covlm_module(db GLOBS db/*.cpp db/*.h LINKS layers checks rules audit_sample util
+    EXTERNAL SQLite::SQLite3)
+covlm_module(frame GLOBS builder/frame/*.cpp builder/frame/*.h LINKS db layers checks rules util)
+covlm_module(vlm GLOBS builder/vlm/*.cpp builder/vlm/*.h LINKS util
+    EXTERNAL CURL::libcurl ${OpenCV_LIBS})
+covlm_module(drafts GLOBS builder/drafts/*.cpp builder/drafts/*.h
+    LINKS frame vlm checks db layers rules util)
+covlm_module(build GLOBS builder/build.* LINKS drafts layers spd db rules util)
+covlm_module(review_audit GLOBS review/audit/*.cpp review/audit/*.h EXCLUDE "/audit_sample\\."
+    LINKS audit_sample db util EXTERNAL ${OpenCV_LIBS})
+covlm_module(exports GLOBS exports/*.cpp exports/*.h LINKS drafts frame db layers spd rules util
+    EXTERNAL ${OpenCV_LIBS})
+covlm_module(eval GLOBS eval/*.cpp eval/*.h LINKS util)
 
 # Review sheets: Dear ImGui's OpenGL3 backend (Debian builds it into libimgui for desktop GL)
 # on an EGL surfaceless context offscreen, or in a GLFW window.
 find_package(OpenGL REQUIRED COMPONENTS OpenGL EGL)
 pkg_check_modules(IMGUI REQUIRED IMPORTED_TARGET imgui)
 pkg_check_modules(GLFW REQUIRED IMPORTED_TARGET glfw3)
-file(GLOB_RECURSE COVLM_SHEET_SOURCES CONFIGURE_DEPENDS review/sheet/*.cpp review/window/*.cpp)
-add_library(covlm_sheet STATIC ${COVLM_SHEET_SOURCES})
-target_compile_options(covlm_sheet PRIVATE ${COVLM_WARNINGS})
-target_link_libraries(covlm_sheet PUBLIC covlm_core PkgConfig::IMGUI PkgConfig::GLFW
-    PRIVATE OpenGL::EGL OpenGL::OpenGL)
+covlm_module(review_sheet GLOBS review/sheet/*.cpp review/sheet/*.h
+    LINKS drafts frame checks db rules util
+    EXTERNAL PkgConfig::IMGUI OpenGL::EGL OpenGL::OpenGL ${OpenCV_LIBS})
+covlm_module(review_window GLOBS review/window/*.cpp review/window/*.h
+    LINKS review_sheet drafts frame db layers util EXTERNAL PkgConfig::GLFW)
 
 file(GLOB COVLM_CLI_SOURCES CONFIGURE_DEPENDS cli/*.cpp)
 add_executable(covlm ${COVLM_CLI_SOURCES})
 target_compile_options(covlm PRIVATE ${COVLM_WARNINGS})
-target_link_libraries(covlm PRIVATE covlm_core covlm_sheet CLI11::CLI11)
+set(COVLM_CLI_LINKS build drafts synth spd db eval exports review_audit review_sheet review_window)
+foreach(l ${COVLM_CLI_LINKS})
+  target_link_libraries(covlm PRIVATE covlm_${l})
+endforeach()
+target_link_libraries(covlm PRIVATE CLI11::CLI11)
+file(GLOB COVLM_CLI_FILES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/cli/*.cpp ${CMAKE_SOURCE_DIR}/cli/*.h)
+string(REPLACE ";" " " cli_files_str "${COVLM_CLI_FILES}")
+string(REPLACE ";" " " cli_links_str "${COVLM_CLI_LINKS}")
+set_property(GLOBAL APPEND_STRING PROPERTY COVLM_MODULE_GRAPH
+    "set(MODULE_cli_FILES ${cli_files_str})\nset(MODULE_cli_LINKS ${cli_links_str})\nlist(APPEND MODULES cli)\n")
+get_property(COVLM_MODULE_GRAPH_TEXT GLOBAL PROPERTY COVLM_MODULE_GRAPH)
+file(WRITE ${CMAKE_BINARY_DIR}/module_graph.cmake "${COVLM_MODULE_GRAPH_TEXT}")
 
 enable_testing()
 file(GLOB COVLM_TEST_SOURCES CONFIGURE_DEPENDS tests/*.cpp)
 add_executable(covlm_tests ${COVLM_TEST_SOURCES})
 target_compile_options(covlm_tests PRIVATE ${COVLM_WARNINGS})
-target_link_libraries(covlm_tests PRIVATE covlm_core covlm_sheet GTest::gtest GTest::gtest_main
+target_link_libraries(covlm_tests PRIVATE covlm_build covlm_drafts covlm_synth covlm_exports covlm_eval
+    covlm_review_audit covlm_review_window GTest::gtest GTest::gtest_main
     PkgConfig::HTTPLIB)
 # The tests' paths live in one generated header; only the files that include it depend on them.
 file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/generated/covlm/test_paths.h CONTENT
@@ -84,6 +143,8 @@ file(GENERATE OUTPUT ${CMAKE_BINARY_DIR}/generated/covlm/test_paths.h CONTENT
 add_dependencies(covlm_tests covlm)
 include(GoogleTest)
 gtest_discover_tests(covlm_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
+add_test(NAME ModuleDependencies COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${CMAKE_SOURCE_DIR}
+    -DGRAPH=${CMAKE_BINARY_DIR}/module_graph.cmake -P ${CMAKE_SOURCE_DIR}/tests/check_module_deps.cmake)
 
 file(GLOB COVLM_BENCH_SOURCES CONFIGURE_DEPENDS bench/*.cpp)
 foreach(src ${COVLM_BENCH_SOURCES})
@@ -91,5 +152,6 @@ foreach(src ${COVLM_BENCH_SOURCES})
   add_executable(${name} ${src})
   target_compile_options(${name} PRIVATE ${COVLM_WARNINGS})
   # bench_vlm runs a loopback server, as the client tests do.
-  target_link_libraries(${name} PRIVATE covlm_core covlm_sheet CLI11::CLI11 PkgConfig::HTTPLIB)
+  target_link_libraries(${name} PRIVATE covlm_build covlm_drafts covlm_synth covlm_exports covlm_eval
+      covlm_review_audit covlm_review_window CLI11::CLI11 PkgConfig::HTTPLIB)
 endforeach()

@@ -1,4 +1,4 @@
-// Issue 3's benchmark: the four rule stages on a (full-scale) generated tree: total and
+// Benchmark: the four rule stages on a (full-scale) generated tree: total and
 // per-stage time and peak memory, then a second run that finds every stage done.
 #include <CLI/CLI.hpp>
 

@@ -1,6 +1,6 @@
 // Review throughput: offscreen sheets per second at 1600x900 for the 16 QA items of one frame
 // and across frames (each frame's images decoded once), PNGs written; and the time to record
-// one decision on a Full-durability work database (p50, p99). Targets (issue 5): at least 20
+// one decision on a Full-durability work database (p50, p99). Targets: at least 20
 // sheets/s on 2 cores, p99 at most 10 ms.
 //
 //   ./build/bench_sheets                      # generates a 1920x1080 sample and builds it

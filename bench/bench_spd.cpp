@@ -1,4 +1,4 @@
-// Issue 2's benchmark: generate a full-scale synthetic V2X-Seq-SPD tree (95 sequences of about
+// Benchmark: generate a full-scale synthetic V2X-Seq-SPD tree (95 sequences of about
 // 182 vehicle frames, images at key frames only) and read it; print generation time, read time
 // (1 and 2 threads) and peak memory, one figure per line.
 #include <CLI/CLI.hpp>

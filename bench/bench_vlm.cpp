@@ -1,4 +1,4 @@
-// Issue 4's client benchmark (item 8): requests per second and client CPU per request against a
+// Benchmark of the client: requests per second and client CPU per request against a
 // loopback OpenAI-compatible server that answers at once (1, 8, 32 in flight), throughput at 32
 // in flight against one that takes --delay-ms per request, and image encodings against unique
 // (image, budget) pairs. One figure per line.

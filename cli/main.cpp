@@ -20,7 +20,7 @@ constexpr Command kCommands[] = {
     {"inspect", covlm::cli::RunInspect, "read a V2X-Seq-SPD tree; print its summary and every problem"},
     {"build", covlm::cli::RunBuild, "fill the work database: rule layers, then drafts (HTTP or offline) and checks"},
     {"stats", covlm::cli::RunStats, "print the benchmark figures of a work database"},
-    {"export", covlm::cli::RunExport, "write release files (so far: the L1 files) from a work database"},
+    {"export", covlm::cli::RunExport, "write the benchmark release from a work database"},
     {"review", covlm::cli::RunReview, "the human review: window, sheets, mark, import, status, merge, ..."},
     {"audit", covlm::cli::RunAudit, "the two-reviewer audit: sample, adjudicate, report"},
     {"eval", covlm::cli::RunEval, "score CDQA or CP predictions against a release"},

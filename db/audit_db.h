@@ -1,4 +1,4 @@
-// The two-reviewer audit's records (issue 6): frozen samples with their strata, allocation and
+// The two-reviewer audit's records: frozen samples with their strata, allocation and
 // rank keys, each auditor's verdict on the sampled items' first-pass versions, and the
 // adjudicated label of every disagreement. The audit decisions themselves are ordinary
 // decisions with audit = 1 (db/review_db.h); nothing here changes or hides them.

@@ -1,4 +1,4 @@
-// The drafting request cache (issue 4): the hash of (model, sampling parameters, prompt text,
+// The drafting request cache: the hash of (model, sampling parameters, prompt text,
 // image hashes) -> the raw response with its status, timing and the server-reported model. A
 // rerun never asks again for a cached request unless told to refresh.
 #pragma once

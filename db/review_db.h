@@ -1,4 +1,4 @@
-// The human review (issue 5; docs/review.md): reviewers, the paper's six issue categories,
+// The human review (docs/review.md): reviewers, the paper's six issue categories,
 // append-only decisions on item versions, corrections and regeneration requests, the derived
 // status of every item, and merging a reviewer's copy back (work-database schema v4).
 //
@@ -52,7 +52,7 @@ struct DecisionInput {
   std::string note;
   std::string source = "mark";          // window, mark, import, merge
   std::optional<int> version_no;        // default: the item's current version
-  bool audit = false;                   // the blind two-reviewer audit, kept apart (issue 6)
+  bool audit = false;                   // the blind two-reviewer audit, kept apart
   std::string decided_at;               // default: now (UTC, ISO 8601)
 };
 

@@ -1,5 +1,13 @@
-// A thin RAII layer over SQLite (after COLMAP's database_sqlite.cc): statements prepared once
-// and reset by a guard, a throwing check that names the call site, a transaction guard.
+// A thin RAII layer over SQLite (after COLMAP's database_sqlite.cc): a Statement prepared where
+// it is used and finalized by its destructor (a loop binds, steps and resets one Statement; the
+// prepare costs microseconds against the work each of ours does), a throwing check that names
+// the call site, a transaction guard.
+//
+// Who opens a transaction: whoever defines the unit that must be all or nothing. A stage opens
+// one per sequence (the rows it writes and the digest that marks it done); a db function opens
+// its own only for a change that is whole by itself (a decision, a merge, an audit draw) and
+// says so. Functions that write rows as part of a larger unit run inside the caller's
+// transaction and never open one: SQLite transactions do not nest, so a second BEGIN throws.
 #pragma once
 
 #include <sqlite3.h>

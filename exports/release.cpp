@@ -13,7 +13,7 @@
 #include <unordered_map>
 #include <utility>
 
-#include "builder/drafts/context.h"
+#include "builder/frame/frame_context.h"
 #include "builder/drafts/evaluate.h"
 #include "builder/layers/templates.h"
 #include "builder/paths.h"
@@ -209,7 +209,7 @@ class ReleaseWriter {
     std::string index;
     std::map<std::string, std::vector<std::string>> splits{{"train", {}}, {"val", {}}};
     for (const auto& f : frames) {
-      const auto ctx = drafts::load_frame_context(wdb_, f);
+      const auto ctx = load_frame_context(wdb_, f);
       splits[f.split].push_back(f.sample_id);
       // A frame whose roadside frame is missing from the source has no image to give.
       if (f.roadside_present && !f.infra_image.empty())
@@ -332,7 +332,7 @@ class ReleaseWriter {
             {"infra_image", image_json(f.infra_image)}};
   }
 
-  bool write_l2(const drafts::FrameContext& ctx) {
+  bool write_l2(const FrameContext& ctx) {
     const Version* v = included(db::item_id_for(ctx.frame.sample_id, "L2"));
     if (!v) return false;
     const json c = parse_content(v->v);
@@ -347,7 +347,7 @@ class ReleaseWriter {
     return true;
   }
 
-  bool write_l3(const drafts::FrameContext& ctx) {
+  bool write_l3(const FrameContext& ctx) {
     json records = json::array();
     for (const CdqaItem& item : ctx.cdqa) {
       const std::string id = db::item_id_for(ctx.frame.sample_id, "L3", item.template_id);
@@ -387,10 +387,10 @@ class ReleaseWriter {
     return true;
   }
 
-  json write_l4_and_index_row(const drafts::FrameContext& ctx, bool has_l2, bool has_l3) {
+  json write_l4_and_index_row(const FrameContext& ctx, bool has_l2, bool has_l3) {
     const FrameRecord& f = ctx.frame;
     const PlanningTarget& plan = *ctx.plan;
-    const auto critical = drafts::critical_objects(ctx, rules_.l4);
+    const auto critical = critical_objects(ctx, rules_.l4);
     json ids = json::array(), infra_ids = json::array(), table = json::array();
     for (const auto* o : critical) {
       const ObjectRecord& r = *o->record;
@@ -425,7 +425,7 @@ class ReleaseWriter {
                         {"command_id", static_cast<int>(plan.command)},
                         {"waypoints", waypoints},
                         {"horizon_sec", 3.0},
-                        {"natural_language", "The ego vehicle " + drafts::command_phrase(plan.command) + " (" +
+                        {"natural_language", "The ego vehicle " + command_phrase(plan.command) + " (" +
                                                  command + ") over the next 3.0 s."}};
       j["l4_cot"] = {{"scene_overview", text_field(c, "scene_overview")},
                      {"critical_objects_v2x", text_field(c, "critical_objects_v2x")},

@@ -1,4 +1,4 @@
-// The benchmark release (issue 7 item 1): everything `covlm export` writes from a work database,
+// The benchmark release: everything `covlm export` writes from a work database,
 // in the layout and with the field names the public CoVLM-Bench code reads
 // (../shared/spec/covlm-bench-formats.md), provenance and extra fields beside them.
 //
@@ -111,7 +111,7 @@ struct ReleaseOptions {
   std::string eval_split = "val";     // "val", "train" or "all"
   bool cdqa_eval_all_frames = false;  // CDQA on every key frame of eval_split, not only CP examples
   // "pass", "reject" or "pending" for an item's current version; empty: every version pending
-  // (the review decisions of issue 5 plug in here).
+  // (the review decisions plug in here).
   std::function<std::string(const db::ItemVersion&)> review_status;
   bool force = false;  // replace an existing `out` (only after the new release is complete)
   // Where the files the database was built with are; each is checked against the hash the

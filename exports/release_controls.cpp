@@ -8,23 +8,6 @@
 
 namespace covlm::exports {
 
-uint64_t SplitMix64::next() {
-  uint64_t z = (state += 0x9e3779b97f4a7c15ULL);
-  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-  return z ^ (z >> 31);
-}
-
-uint64_t SplitMix64::below(uint64_t n) {
-  if (n == 0) throw std::invalid_argument("SplitMix64::below: empty range");
-  // (2^64 - n) mod n == 2^64 mod n: the count of values that would over-represent the low residues.
-  const uint64_t reject_below = (0 - n) % n;
-  for (;;) {
-    const uint64_t x = next();
-    if (x >= reject_below) return x % n;
-  }
-}
-
 namespace {
 
 inline constexpr const char* kAlgorithm =

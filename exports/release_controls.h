@@ -1,12 +1,13 @@
 // The shuffled-control assignment of the release (paper §5 "Effect of roadside observations":
-// "shuffled supplies a different scene"; issue 7): every evaluated frame gets the roadside
+// "shuffled supplies a different scene"): every evaluated frame gets the roadside
 // image of a frame from another sequence of the same split, and no donor is used twice.
 //
 // Donors come from all key frames of the split, not only the evaluated ones: with two
 // sequences of 17 and 18 evaluated frames a permutation of the evaluated set cannot exist, and
 // the evaluated set of the paper (654 CP examples of 2,196 frames) leaves ample donors.
 //
-// The draw uses a hand-written generator (splitmix64 and a rejection-based range mapping), so
+// The draw uses the toolkit's generator (builder/util/rng.h: splitmix64 and a rejection-based
+// range mapping), so
 // it is the same on every platform and standard library: std::shuffle and the <random>
 // distributions are implementation-defined and are never used here.
 #pragma once
@@ -16,15 +17,9 @@
 #include <string>
 #include <vector>
 
-namespace covlm::exports {
+#include "builder/util/rng.h"
 
-// splitmix64 (Steele, Lea, Flood 2014), the generator Java's SplittableRandom uses.
-struct SplitMix64 {
-  uint64_t state = 0;
-  uint64_t next();
-  // Uniform in [0, n) for n > 0: draws below 2^64 mod n are rejected, so there is no modulo bias.
-  uint64_t below(uint64_t n);
-};
+namespace covlm::exports {
 
 struct ControlFrame {
   std::string sample_id, split, sequence_id;

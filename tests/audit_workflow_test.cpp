@@ -1,4 +1,4 @@
-// The two-reviewer audit workflow (issue 6) on a built work database: the stored sample, blind
+// The two-reviewer audit workflow on a built work database: the stored sample, blind
 // audit decisions kept apart from the main review, adjudication, and the report with figures.
 #include <gtest/gtest.h>
 

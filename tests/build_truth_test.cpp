@@ -1,4 +1,4 @@
-// The rule layers against the generator's ground truth (issue 3's acceptance tests).
+// The rule layers against the generator's ground truth (the acceptance tests).
 #include <gtest/gtest.h>
 
 #include <cstdio>

@@ -1,13 +1,17 @@
 #include "tests/fixtures.h"
 
+#include <sys/wait.h>
 #include <unistd.h>
 
+#include <cstdio>
 #include <cstdlib>
 #include <map>
 #include <mutex>
 
+#include "covlm/test_paths.h"
 #include "builder/build.h"
 #include "builder/synth/tree.h"
+#include "builder/util/sha256.h"
 
 namespace covlm::testing {
 namespace fs = std::filesystem;
@@ -32,6 +36,12 @@ Root& root() {
   return r;
 }
 
+// Two callers that pick the same name with different options get different trees: the cache
+// key is the name and the options that change the output.
+std::string cache_key(const std::string& key, const synth::SynthOptions& options) {
+  return key + "-" + sha256_hex(synth::options_to_json(options).dump()).substr(0, 12);
+}
+
 }  // namespace
 
 fs::path temp_dir(const std::string& name) {
@@ -45,12 +55,28 @@ fs::path generated_tree(const std::string& key, const synth::SynthOptions& optio
   static std::mutex m;
   static std::map<std::string, fs::path> made;
   std::lock_guard<std::mutex> lock(m);
-  if (auto it = made.find(key); it != made.end()) return it->second;
-  const fs::path out = root().path / ("tree-" + key);
+  const std::string k = cache_key(key, options);
+  if (auto it = made.find(k); it != made.end()) return it->second;
+  const fs::path out = root().path / ("tree-" + k);
   synth::SynthOptions o = options;
   o.force = true;
   synth::generate_tree(o, out);
-  made[key] = out;
+  made[k] = out;
+  return out;
+}
+
+std::string run_covlm(const std::string& args, int* exit_code) {
+  const std::string cmd = std::string("'") + COVLM_BINARY + "' " + args + " 2>&1";
+  std::string out;
+  FILE* p = ::popen(cmd.c_str(), "r");
+  if (p == nullptr) {
+    *exit_code = -1;
+    return out;
+  }
+  char buf[4096];
+  while (size_t n = std::fread(buf, 1, sizeof buf, p)) out.append(buf, n);
+  const int st = ::pclose(p);
+  *exit_code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
   return out;
 }
 
@@ -60,11 +86,12 @@ fs::path drafted_work_db(const std::string& key, const synth::SynthOptions& opti
   fs::path source;
   {
     std::lock_guard<std::mutex> lock(m);
-    fs::path& b = built[key];
+    const std::string k = cache_key(key, options);
+    fs::path& b = built[k];
     if (b.empty()) {
       BuildOptions o;
       o.spd_root = generated_tree(key, options) / "V2X-Seq-SPD";
-      o.work_db = temp_dir("drafted-" + key) / "work.db";
+      o.work_db = temp_dir("drafted-" + k) / "work.db";
       o.stages = {"keyframes", "evidence", "planning", "cdqa", "drafts", "checks"};
       o.drafts.drafter = "offline";
       o.log = nullptr;

@@ -12,12 +12,15 @@ namespace covlm::testing {
 // A fresh, empty temporary folder removed at process exit.
 std::filesystem::path temp_dir(const std::string& name);
 
-// OUT folder holding V2X-Seq-SPD/ and ground-truth/, generated once per `key`.
+// OUT folder holding V2X-Seq-SPD/ and ground-truth/, generated once per `key` and options.
 std::filesystem::path generated_tree(const std::string& key, const synth::SynthOptions& options);
 
 // A work database with the rule stages and offline drafts of generated_tree(key, options), built
 // once per key; each call returns a fresh copy in temp_dir(copy_name).
 std::filesystem::path drafted_work_db(const std::string& key, const synth::SynthOptions& options,
                                       const std::string& copy_name);
+
+// Runs the covlm binary with `args` (shell words) and returns its stdout and stderr together.
+std::string run_covlm(const std::string& args, int* exit_code);
 
 }  // namespace covlm::testing

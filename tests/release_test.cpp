@@ -556,11 +556,11 @@ TEST(ReleaseControls, AssignmentsHoldTheirInvariantsAndImpossibleSplitsAreReport
 }
 
 TEST(ReleaseControls, SplitMix64MatchesTheReferenceSequence) {
-  exports::SplitMix64 g{0};
+  covlm::SplitMix64 g{0};
   EXPECT_EQ(g.next(), 0xe220a8397b1dcdafULL);
   EXPECT_EQ(g.next(), 0x6e789e6aa1b965f4ULL);
   EXPECT_EQ(g.next(), 0x06c45d188009454fULL);
-  exports::SplitMix64 r{42};
+  covlm::SplitMix64 r{42};
   std::vector<int> hits(7, 0);
   for (int i = 0; i < 7000; ++i) ++hits[r.below(7)];
   for (int h : hits) EXPECT_GT(h, 800);

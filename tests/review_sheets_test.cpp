@@ -17,7 +17,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "builder/build.h"
-#include "builder/drafts/context.h"
+#include "builder/frame/frame_context.h"
 #include "db/drafts_db.h"
 #include "db/review_db.h"
 #include "db/work_db.h"
@@ -140,7 +140,7 @@ TEST(ReviewSheetSource, BoxesComeFromTheMatchedLabelsOnTheirSides) {
   EXPECT_EQ(l2.roadside.bgr.rows, 384);
 
   // Every box is a catalog object on a side that sees it, in its source's colour.
-  const auto ctx = drafts::load_frame_context(w, f);
+  const auto ctx = load_frame_context(w, f);
   ASSERT_EQ(l2.objects.size(), ctx->catalog.size());
   std::map<std::string, SourceView> source;
   for (const auto& o : ctx->catalog) source[o.id] = o.record->source;

@@ -16,11 +16,11 @@
 #include <string>
 #include <vector>
 
-#include "covlm/test_paths.h"
 #include "builder/spd/reader.h"
 #include "builder/spd/summary.h"
 #include "builder/spd/transforms.h"
 #include "builder/spd/writer.h"
+#include "tests/fixtures.h"
 
 namespace covlm::spd {
 namespace {
@@ -911,14 +911,7 @@ struct RunResult {
 
 RunResult run_covlm(const std::string& args) {
   RunResult r;
-  const std::string cmd = std::string("'") + COVLM_BINARY + "' " + args + " 2>&1";
-  FILE* pipe = ::popen(cmd.c_str(), "r");
-  if (pipe == nullptr) return r;
-  char buf[4096];
-  size_t n = 0;
-  while ((n = std::fread(buf, 1, sizeof buf, pipe)) > 0) r.output.append(buf, n);
-  const int status = ::pclose(pipe);
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  r.output = testing::run_covlm(args, &r.exit_code);
   return r;
 }
 

@@ -23,7 +23,7 @@
 #include "builder/spd/reader.h"
 #include "builder/spd/transforms.h"
 #include "builder/synth/generate.h"
-#include "builder/synth/rng.h"
+#include "builder/util/rng.h"
 #include "builder/synth/tree.h"
 #include "builder/synth/truth.h"
 #include "tests/fixtures.h"

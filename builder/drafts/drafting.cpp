@@ -12,7 +12,7 @@
 #include <stdexcept>
 #include <thread>
 
-#include "builder/drafts/context.h"
+#include "builder/frame/frame_context.h"
 #include "builder/drafts/evaluate.h"
 #include "builder/drafts/offline.h"
 #include "builder/drafts/prompts.h"
@@ -138,7 +138,7 @@ class ImagePrefetcher {
 };
 
 struct FrameWork {
-  std::unique_ptr<drafts::FrameContext> ctx;
+  std::unique_ptr<FrameContext> ctx;
   std::optional<json> l2;         // the current L2 annotation, once there is one
   std::vector<db::Item> waiting;  // L3/L4 items waiting for the L2 description
   FrameImages images;
@@ -182,7 +182,7 @@ class Drafter {
       db::Transaction tx(db_.conn());
       for (const FrameRecord& f : frames) {
         const auto plan = db_.plan(f.sample_id);
-        db::upsert_items(db_.conn(), items_of(f, db_.cdqa_items(f.sample_id), drafts::is_cp_example(f, plan)));
+        db::upsert_items(db_.conn(), items_of(f, db_.cdqa_items(f.sample_id), is_cp_example(f, plan)));
       }
       tx.commit();
     }
@@ -265,7 +265,7 @@ class Drafter {
 
   void activate(const FrameRecord& f, std::vector<db::Item> items, FrameImages images) {
     auto fw = std::make_unique<FrameWork>();
-    fw->ctx = drafts::load_frame_context(db_, f);
+    fw->ctx = load_frame_context(db_, f);
     fw->images = std::move(images);
     if (auto v = db::current_version(db_.conn(), db::item_id_for(f.sample_id, "L2"))) fw->l2 = json::parse(v->content_json);
     FrameWork* w = fw.get();
@@ -551,7 +551,7 @@ CheckStageReport run_check_stage(const DraftOptions& o) {
   const Inputs in = load_inputs(o);
   db::WorkDb db(o.work_db, db::Durability::Normal);
   CheckStageReport rep;
-  std::map<std::string, std::unique_ptr<drafts::FrameContext>> contexts;
+  std::map<std::string, std::unique_ptr<FrameContext>> contexts;
   std::map<std::string, FrameRecord> frames;
   for (auto& f : db.frames()) frames[f.sample_id] = f;
   std::map<std::string, db::Item> items;
@@ -560,7 +560,7 @@ CheckStageReport run_check_stage(const DraftOptions& o) {
   for (const auto& v : db::current_versions(db.conn())) {
     const db::Item& it = items.at(v.item_id);
     auto& ctx = contexts[it.sample_id];
-    if (!ctx) ctx = drafts::load_frame_context(db, frames.at(it.sample_id));
+    if (!ctx) ctx = load_frame_context(db, frames.at(it.sample_id));
     const CdqaItem* item = nullptr;
     for (const auto& c : ctx->cdqa)
       if (c.template_id == it.template_id) item = &c;

@@ -1,4 +1,4 @@
-// The `drafts` and `checks` stages (issue 4; docs/drafting.md): L2 scene descriptions per frame,
+// The `drafts` and `checks` stages (docs/drafting.md): L2 scene descriptions per frame,
 // L3 answers and reasons for the 16 templates, L4 rationales per CP example, drafted by a
 // Qwen3-VL server over HTTP or by the offline drafter, held to the records by the checks, and
 // stored as item versions with their provenance.

@@ -8,7 +8,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "builder/drafts/context.h"
+#include "builder/frame/frame_context.h"
 #include "builder/drafts/prompts.h"
 #include "builder/layers/templates.h"
 #include "builder/rules.h"

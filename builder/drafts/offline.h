@@ -5,7 +5,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "builder/drafts/context.h"
+#include "builder/frame/frame_context.h"
 #include "builder/layers/templates.h"
 #include "builder/rules.h"
 

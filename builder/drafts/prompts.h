@@ -9,7 +9,7 @@
 
 #include <nlohmann/json.hpp>
 
-#include "builder/drafts/context.h"
+#include "builder/frame/frame_context.h"
 #include "builder/rules.h"
 
 namespace covlm::drafts {

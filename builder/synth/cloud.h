@@ -8,7 +8,7 @@
 #include <Eigen/Core>
 
 #include "builder/synth/labels.h"
-#include "builder/synth/rng.h"
+#include "builder/util/rng.h"
 
 namespace covlm::synth {
 

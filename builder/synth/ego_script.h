@@ -11,7 +11,7 @@
 
 #include "builder/synth/layout.h"
 #include "builder/synth/path.h"
-#include "builder/synth/rng.h"
+#include "builder/util/rng.h"
 #include "builder/synth/signal.h"
 
 namespace covlm::synth {

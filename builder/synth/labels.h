@@ -6,7 +6,7 @@
 #include <string>
 
 #include "builder/spd/types.h"
-#include "builder/synth/rng.h"
+#include "builder/util/rng.h"
 
 namespace covlm::synth {
 

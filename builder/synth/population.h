@@ -10,7 +10,7 @@
 
 #include "builder/synth/actor.h"
 #include "builder/synth/layout.h"
-#include "builder/synth/rng.h"
+#include "builder/util/rng.h"
 #include "builder/synth/signal.h"
 
 namespace covlm::synth {

@@ -10,7 +10,7 @@
 #include "builder/synth/ego_script.h"
 #include "builder/synth/locations.h"
 #include "builder/synth/options.h"
-#include "builder/synth/rng.h"
+#include "builder/util/rng.h"
 #include "builder/synth/rigs.h"
 #include "builder/synth/timeline.h"
 

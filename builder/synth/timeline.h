@@ -11,7 +11,7 @@
 #include <vector>
 
 #include "builder/spd/types.h"
-#include "builder/synth/rng.h"
+#include "builder/util/rng.h"
 
 namespace covlm::synth {
 

@@ -1,4 +1,4 @@
-// The audit report's figures (issue 6), drawn with OpenCV's primitives and Hershey fonts only,
+// The audit report's figures, drawn with OpenCV's primitives and Hershey fonts only,
 // so the same report gives the same pixels with no font files, GL stack or display involved.
 #pragma once
 

@@ -1,4 +1,4 @@
-// `covlm audit report` (issue 6): from a stored audit sample and two reviewers' audit decisions,
+// `covlm audit report`: from a stored audit sample and two reviewers' audit decisions,
 // the first-pass error rate with Wilson intervals, two-reviewer agreement, agreement per issue
 // category and the disagreements awaiting adjudication; as Markdown, JSON and PNG figures.
 //

@@ -1,4 +1,4 @@
-// The reproducible audit sample (issue 6): a frozen pool, strata allocated by largest remainder,
+// The reproducible audit sample: a frozen pool, strata allocated by largest remainder,
 // and selection by hash rank, so anyone with the seed and the pool redraws the same items on any
 // platform. Nothing here draws from <random>.
 #pragma once

@@ -8,6 +8,8 @@
 #include <stdexcept>
 #include <utility>
 
+#include "builder/util/rng.h"
+
 namespace covlm::audit {
 
 Statistic Statistic::of(double value) { return {true, value, {}}; }
@@ -75,44 +77,6 @@ KappaParts kappa_parts(const AgreementTable& t) {
 Statistic share(std::int64_t num, std::int64_t den, const char* reason_if_zero) {
   return den == 0 ? Statistic::undefined(reason_if_zero) : Statistic::of(ratio(num, den));
 }
-
-// xoshiro256** seeded through splitmix64 (Blackman & Vigna): fully specified, so a seed means
-// the same stream under libstdc++, libc++ and MSVC, unlike the <random> distributions.
-class Xoshiro256 {
- public:
-  explicit Xoshiro256(std::uint64_t seed) {
-    for (auto& word : s_) {
-      seed += 0x9e3779b97f4a7c15ULL;
-      std::uint64_t z = seed;
-      z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
-      z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
-      word = z ^ (z >> 31);
-    }
-  }
-  std::uint64_t next() {
-    const std::uint64_t result = rotl(s_[1] * 5, 7) * 9;
-    const std::uint64_t t = s_[1] << 17;
-    s_[2] ^= s_[0];
-    s_[3] ^= s_[1];
-    s_[1] ^= s_[2];
-    s_[0] ^= s_[3];
-    s_[2] ^= t;
-    s_[3] = rotl(s_[3], 45);
-    return result;
-  }
-  // Uniform in [0, bound): rejecting the lowest 2^64 mod bound values leaves a multiple of
-  // bound outcomes, so the modulo is unbiased.
-  std::uint64_t below(std::uint64_t bound) {
-    const std::uint64_t threshold = (0 - bound) % bound;
-    std::uint64_t x = next();
-    while (x < threshold) x = next();
-    return x % bound;
-  }
-
- private:
-  static std::uint64_t rotl(std::uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
-  std::array<std::uint64_t, 4> s_{};
-};
 
 // Type-7 (linear interpolation) quantile of sorted values, the default of R and NumPy.
 double quantile(const std::vector<double>& sorted, double q) {
@@ -233,7 +197,7 @@ BootstrapInterval bootstrap_kappa(const AgreementTable& t, std::uint64_t seed, i
   const std::array<std::uint64_t, 3> ends = {static_cast<std::uint64_t>(t.a),
                                              static_cast<std::uint64_t>(t.a + t.b),
                                              static_cast<std::uint64_t>(t.a + t.b + t.c)};
-  Xoshiro256 rng(seed);
+  Rng rng(seed);
   std::vector<double> kappas;
   kappas.reserve(static_cast<std::size_t>(replicates));
   for (int r = 0; r < replicates; ++r) {

@@ -1,4 +1,4 @@
-// Statistics for the two-reviewer audit (issue 6): the first-pass error rate with its Wilson
+// Statistics for the two-reviewer audit: the first-pass error rate with its Wilson
 // interval, two-reviewer agreement on pass/reject, and agreement per issue category.
 // Pure functions over counts; the audit commands gather the counts from the work database.
 #pragma once

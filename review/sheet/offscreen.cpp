@@ -23,6 +23,8 @@
 #include <utility>
 #include <vector>
 
+#include "review/sheet/gl_texture.h"
+
 namespace covlm::review {
 namespace {
 
@@ -375,20 +377,7 @@ struct OffscreenRenderer::Impl {
       cv::resize(bgr, small, cv::Size(w, h), 0, 0, cv::INTER_AREA);
       bgr = small;
     }
-    GLuint id = 0;
-    glGenTextures(1, &id);
-    GlTexture texture(id);
-    glBindTexture(GL_TEXTURE_2D, id);
-    glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
-    glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
-    glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
-    glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
-    glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
-    glPixelStorei(GL_UNPACK_ROW_LENGTH, static_cast<GLint>(bgr.step1() / 3));
-    glTexImage2D(GL_TEXTURE_2D, 0, GL_RGB8, bgr.cols, bgr.rows, 0, GL_BGR, GL_UNSIGNED_BYTE,
-                 bgr.data);
-    glPixelStorei(GL_UNPACK_ROW_LENGTH, 0);
-    glPixelStorei(GL_UNPACK_ALIGNMENT, 4);
+    GlTexture texture(upload_bgr_texture(bgr));
     check_gl("glTexImage2D(sheet image)");
     ++stats.texture_uploads;
     return texture;

@@ -98,7 +98,7 @@ cv::Mat decode_image(const fs::path& file, std::vector<std::string>& problems, u
 }
 
 // Rule answers name objects by their neutral tokens (O#); the sheet shows released ids.
-json to_released(const drafts::FrameContext& ctx, const json& v) {
+json to_released(const FrameContext& ctx, const json& v) {
   if (v.is_string()) {
     if (const auto* o = ctx.by_token(v.get<std::string>())) return o->id;
     return v;
@@ -140,7 +140,7 @@ struct IdList {
     for (const auto& id : checks::mentioned_ids(text)) add(id);
   }
   // Strings inside a rule answer that are catalog tokens or released ids.
-  void add_from(const drafts::FrameContext& ctx, const json& v) {
+  void add_from(const FrameContext& ctx, const json& v) {
     if (v.is_string()) {
       const std::string s = v.get<std::string>();
       if (const auto* o = ctx.by_token(s)) add(o->id);
@@ -204,7 +204,7 @@ json parse_content(const std::string& text) {
   }
 }
 
-const CdqaItem* cdqa_item(const drafts::FrameContext& ctx, const std::string& template_id) {
+const CdqaItem* cdqa_item(const FrameContext& ctx, const std::string& template_id) {
   for (const auto& c : ctx.cdqa)
     if (c.template_id == template_id) return &c;
   return nullptr;
@@ -216,7 +216,7 @@ std::string eligibility_text(const CdqaItem& item) {
 }
 
 // The L3 record's objects: its template slots, the ids its text mentions, the rule answer's.
-std::vector<std::string> l3_objects(const drafts::FrameContext& ctx, const CdqaItem* item, const json& content) {
+std::vector<std::string> l3_objects(const FrameContext& ctx, const CdqaItem* item, const json& content) {
   IdList ids;
   if (item)
     for (const auto& t : item->slot_tokens)
@@ -244,7 +244,7 @@ std::string answer_display(const json& a) {
   return value_text(a);
 }
 
-std::string rule_answer_text(const drafts::FrameContext& ctx, const CdqaItem* item, const json& content) {
+std::string rule_answer_text(const FrameContext& ctx, const CdqaItem* item, const json& content) {
   const json a = item && !item->rule_answer.is_null() ? item->rule_answer
                  : content.is_object() && content.contains("rule_answer") ? content["rule_answer"]
                                                                           : json();
@@ -400,7 +400,7 @@ const FrameSheetInputs& FrameSheetCache::frame(db::WorkDb& db, const fs::path& s
   if (f == frames_.end()) throw db::ReviewError("unknown frame '" + sample_id + "'");
   const FrameRecord& fr = f->second;
   auto in = std::make_unique<FrameSheetInputs>();
-  in->context = drafts::load_frame_context(db, fr);
+  in->context = load_frame_context(db, fr);
   const fs::path ego = spd_root / fr.ego_image;
   in->ego = decode_image(ego, in->problems, images_decoded_);
   in->ego_key = ego.string();
@@ -435,7 +435,7 @@ SheetData sheet_for_item(FrameSheetCache& cache, db::WorkDb& db, const fs::path&
   d.status = st.status;
   d.footer = footer;
   const FrameSheetInputs& in = cache.frame(db, spd_root, st.sample_id);
-  const drafts::FrameContext& ctx = *in.context;
+  const FrameContext& ctx = *in.context;
   fill_frame_parts(d, in);
 
   const auto v = db::current_version(db.conn(), st.item_id);
@@ -500,7 +500,7 @@ SheetData sheet_for_item(FrameSheetCache& cache, db::WorkDb& db, const fs::path&
     if (!role.empty()) d.text.push_back({"Roadside role", role});
     std::vector<std::string> critical;
     if (rules)
-      for (const auto* o : drafts::critical_objects(ctx, rules->l4)) critical.push_back(o->id);
+      for (const auto* o : critical_objects(ctx, rules->l4)) critical.push_back(o->id);
     for (const auto& id : critical) l4.add(id);
     ids = l4.ids;
     d.fields.push_back({"critical objects", rules ? id_list_text(critical) : "rules file unreadable"});
@@ -533,7 +533,7 @@ SheetData sheet_for_frame(FrameSheetCache& cache, db::WorkDb& db, const fs::path
   d.item_id = sample_id;
   d.footer = footer;
   const FrameSheetInputs& in = cache.frame(db, spd_root, sample_id);
-  const drafts::FrameContext& ctx = *in.context;
+  const FrameContext& ctx = *in.context;
   fill_frame_parts(d, in);
 
   IdList ids;

@@ -16,7 +16,7 @@
 
 #include <opencv2/core.hpp>
 
-#include "builder/drafts/context.h"
+#include "builder/frame/frame_context.h"
 #include "builder/rules.h"
 #include "db/review_db.h"
 #include "db/work_db.h"
@@ -29,7 +29,7 @@ namespace covlm::review {
 // their released ids, CDQA items, plan). The 16 QA items of a frame then cost one image decode
 // per side, not sixteen.
 struct FrameSheetInputs {
-  std::unique_ptr<drafts::FrameContext> context;
+  std::unique_ptr<FrameContext> context;
   cv::Mat ego, roadside;                       // empty when the file is missing or unreadable
   std::string ego_key, roadside_key;           // texture-cache keys: the image paths
   std::map<std::string, cv::Rect2f> ego_boxes, roadside_boxes;  // label token -> 2d_box

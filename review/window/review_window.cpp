@@ -30,6 +30,7 @@
 #include "builder/layers/templates.h"
 #include "builder/paths.h"
 #include "db/drafts_db.h"
+#include "review/sheet/gl_texture.h"
 
 namespace covlm::review {
 namespace fs = std::filesystem;
@@ -623,16 +624,7 @@ class WindowTextures {
       bgr = small;
     }
     if (!bgr.isContinuous()) bgr = bgr.clone();
-    GLuint id = 0;
-    glGenTextures(1, &id);
-    glBindTexture(GL_TEXTURE_2D, id);
-    glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MIN_FILTER, GL_LINEAR);
-    glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_MAG_FILTER, GL_LINEAR);
-    glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_S, GL_CLAMP_TO_EDGE);
-    glTexParameteri(GL_TEXTURE_2D, GL_TEXTURE_WRAP_T, GL_CLAMP_TO_EDGE);
-    glPixelStorei(GL_UNPACK_ALIGNMENT, 1);
-    glTexImage2D(GL_TEXTURE_2D, 0, GL_RGB8, bgr.cols, bgr.rows, 0, GL_BGR, GL_UNSIGNED_BYTE, bgr.data);
-    glPixelStorei(GL_UNPACK_ALIGNMENT, 4);
+    const GLuint id = upload_bgr_texture(bgr);
     cache_.push_back({key, id, w, h, tw, th, clock_});
     // Two images per frame; a few frames so back and next do not upload again.
     while (cache_.size() > 6) {

@@ -1,6 +1,6 @@
-// What a frame's drafts are made from, loaded once from the work database: the frame, its L1
-// records under their released ids, its CDQA items and its planning target; and the texts the
-// prompts and the offline drafter show of them.
+// The frame model that drafting, review and export share, loaded once from the work database:
+// the frame, its L1 records under their released ids, its CDQA items and its planning target;
+// and the texts the prompts, the offline drafter and the review sheets show of them.
 #pragma once
 
 #include <optional>
@@ -13,7 +13,7 @@
 #include "builder/rules.h"
 #include "db/work_db.h"
 
-namespace covlm::drafts {
+namespace covlm {
 
 struct IdentifiedObject {
   std::string id;     // released id: E# / I#
@@ -38,7 +38,7 @@ struct FrameContext {
 inline bool is_cp_example(const FrameRecord& f, const std::optional<PlanningTarget>& plan) {
   return f.complete_horizon && plan && plan->complete;
 }
-inline bool FrameContext::is_cp_example() const { return drafts::is_cp_example(frame, plan); }
+inline bool FrameContext::is_cp_example() const { return covlm::is_cp_example(frame, plan); }
 
 // The objects hold pointers into `objects`: a FrameContext is not copied after loading.
 std::unique_ptr<FrameContext> load_frame_context(db::WorkDb& db, const FrameRecord& frame);
@@ -62,4 +62,4 @@ std::string records_text(const FrameContext& ctx);
 std::string recorded_behaviour_text(const PlanningTarget& plan);
 std::string command_phrase(Command c);  // "continues straight", "slows down", ...
 
-}  // namespace covlm::drafts
+}  // namespace covlm

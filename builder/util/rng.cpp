@@ -1,10 +1,11 @@
-#include "builder/synth/rng.h"
+#include "builder/util/rng.h"
 
 #include <cmath>
 #include <cstdio>
 #include <numbers>
+#include <stdexcept>
 
-namespace covlm::synth {
+namespace covlm {
 namespace {
 uint64_t rotl(uint64_t x, int k) { return (x << k) | (x >> (64 - k)); }
 }  // namespace
@@ -25,6 +26,23 @@ uint64_t seed_of(std::initializer_list<uint64_t> parts) {
   return h;
 }
 
+namespace {
+// Uniform in [0, n): rejecting the lowest 2^64 mod n values leaves a multiple of n outcomes.
+template <class Next>
+uint64_t unbiased_below(uint64_t n, Next next) {
+  if (n == 0) throw std::invalid_argument("random draw below 0: empty range");
+  const uint64_t reject_below = (0 - n) % n;
+  for (;;) {
+    const uint64_t x = next();
+    if (x >= reject_below) return x % n;
+  }
+}
+}  // namespace
+
+uint64_t SplitMix64::below(uint64_t n) {
+  return unbiased_below(n, [this] { return next(); });
+}
+
 Rng::Rng(uint64_t seed) {
   uint64_t s = seed;
   for (auto& w : s_) w = splitmix64(s);
@@ -40,6 +58,10 @@ uint64_t Rng::next() {
   s_[2] ^= t;
   s_[3] = rotl(s_[3], 45);
   return result;
+}
+
+uint64_t Rng::below(uint64_t bound) {
+  return unbiased_below(bound, [this] { return next(); });
 }
 
 double Rng::uniform() { return static_cast<double>(next() >> 11) * 0x1.0p-53; }
@@ -79,4 +101,4 @@ std::string Rng::uuid() {
   return buf;
 }
 
-}  // namespace covlm::synth
+}  // namespace covlm

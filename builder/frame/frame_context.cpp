@@ -1,11 +1,11 @@
-#include "builder/drafts/context.h"
+#include "builder/frame/frame_context.h"
 
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <memory>
 
-namespace covlm::drafts {
+namespace covlm {
 
 const IdentifiedObject* FrameContext::by_token(const std::string& token) const {
   for (const auto& o : catalog)
@@ -136,4 +136,4 @@ std::string recorded_behaviour_text(const PlanningTarget& plan) {
   return s + "] over 3.0 s";
 }
 
-}  // namespace covlm::drafts
+}  // namespace covlm

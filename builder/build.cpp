@@ -5,6 +5,7 @@
 #include <cstring>
 #include <map>
 #include <optional>
+#include <nlohmann/json.hpp>
 #include <stdexcept>
 
 #include "builder/keyframes.h"
@@ -21,6 +22,7 @@
 #include "builder/util/sha256.h"
 #include "covlm/version.h"
 #include "db/work_db.h"
+#include "db/writer_lock.h"
 
 namespace covlm {
 namespace {
@@ -119,20 +121,166 @@ std::vector<FrameRecord> key_frames_of(const spd::Dataset& ds, const Sequence& s
   return out;
 }
 
-void run_rule_stages(const BuildOptions& o, BuildReport& report);
+// ---------------------------------------------------------------------------------------------
+// The stage table: every stage once, with what it reads and how it runs. The runner, the
+// prerequisite checks and the database's invalidation (stages_reading) all follow it.
+
+struct StageInput {
+  const spd::Dataset& ds;
+  const Sequence& seq;
+  const Rules& rules;
+  const TemplateSet& templates;
+};
+
+// One sequence's rows: those of the stages the running stage needs (read from the database on
+// the main thread), and its own output.
+struct SequenceRows {
+  std::vector<FrameRecord> frames;
+  std::vector<std::vector<ObjectRecord>> objects;  // per frame
+  std::vector<PlanningTarget> plans;               // per frame
+  std::vector<FrameCdqa> cdqa;                     // per frame
+};
+
+struct Stage {
+  const char* name;
+  std::vector<std::string> needs;  // stages whose rows this one reads
+  // Computes the stage's rows for one sequence (worker threads; touches only `rows`). Null for
+  // the drafting stages, which run_build runs through builder/drafts/drafting.h.
+  void (*run)(const StageInput&, SequenceRows&);
+  // Writes them, inside the sequence's transaction.
+  void (*store)(db::WorkDb&, const std::string& sequence_id, const SequenceRows&, const TemplateSet&);
+};
+
+const std::vector<Stage>& stage_table() {
+  static const std::vector<Stage> table = {
+      {"keyframes", {},
+       [](const StageInput& in, SequenceRows& r) { r.frames = key_frames_of(in.ds, in.seq, in.rules); },
+       [](db::WorkDb& w, const std::string& sequence_id, const SequenceRows& r, const TemplateSet&) {
+         w.replace_frames(sequence_id, r.frames);
+       }},
+      {"evidence", {"keyframes"},
+       [](const StageInput& in, SequenceRows& r) {
+         const SequenceTracks tracks = build_tracks(in.ds, in.seq.pairs);
+         for (const auto& f : r.frames)
+           if (const spd::CoopPair* pair = in.ds.find_coop(f.vehicle_frame))
+             r.objects.push_back(build_frame_evidence(in.ds, *pair, tracks, in.seq.ego, in.rules));
+           else
+             r.objects.emplace_back();
+       },
+       [](db::WorkDb& w, const std::string&, const SequenceRows& r, const TemplateSet&) {
+         for (size_t i = 0; i < r.frames.size(); ++i) w.replace_objects(r.frames[i].sample_id, r.objects[i]);
+       }},
+      {"planning", {"keyframes"},
+       [](const StageInput& in, SequenceRows& r) {
+         for (const auto& f : r.frames) {
+           const EgoPose* key = pose_at_time(in.seq.ego, f.vehicle_timestamp_us);
+           r.plans.push_back(key ? plan_at(in.seq.ego, *key, in.rules.planning) : PlanningTarget{});
+         }
+       },
+       [](db::WorkDb& w, const std::string&, const SequenceRows& r, const TemplateSet&) {
+         for (size_t i = 0; i < r.frames.size(); ++i) w.replace_plan(r.frames[i].sample_id, r.plans[i]);
+       }},
+      {"cdqa", {"keyframes", "evidence", "planning"},
+       [](const StageInput& in, SequenceRows& r) {
+         for (size_t i = 0; i < r.frames.size(); ++i)
+           r.cdqa.push_back(build_frame_cdqa(r.frames[i], r.objects[i], r.plans[i], in.templates, in.rules));
+       },
+       [](db::WorkDb& w, const std::string&, const SequenceRows& r, const TemplateSet& t) {
+         for (size_t i = 0; i < r.frames.size(); ++i) w.replace_cdqa(r.frames[i].sample_id, r.cdqa[i], t.conditions);
+       }},
+      {"drafts", {"cdqa"}, nullptr, nullptr},
+      {"checks", {"drafts"}, nullptr, nullptr},
+  };
+  return table;
+}
+
+const Stage* find_stage(const std::string& name) {
+  for (const auto& s : stage_table())
+    if (name == s.name) return &s;
+  return nullptr;
+}
+
+bool needs(const Stage& s, const std::string& other) {
+  return std::find(s.needs.begin(), s.needs.end(), other) != s.needs.end();
+}
+
+// A sequence's input rows for `stage`, read from the database.
+SequenceRows load_inputs(db::WorkDb& wdb, const Stage& stage, const std::string& sequence_id) {
+  SequenceRows r;
+  if (stage.needs.empty()) return r;
+  r.frames = wdb.frames(sequence_id);
+  for (const auto& f : r.frames) {
+    if (needs(stage, "evidence")) r.objects.push_back(wdb.objects(f.sample_id));
+    if (needs(stage, "planning")) r.plans.push_back(wdb.plan(f.sample_id).value_or(PlanningTarget{}));
+  }
+  return r;
+}
+
+std::string quoted_json_list(const std::vector<std::string>& v) {
+  return nlohmann::json(v).dump(-1, ' ', false, nlohmann::json::error_handler_t::replace);
+}
+
+// Whether the build must leave the pair out: some reader problem concerns it, its vehicle frame
+// or its roadside frame. Building it anyway would mean an identity pose, a zero timestamp or a
+// box at a default position standing in for what the file failed to say.
+bool pair_affected(const spd::Dataset& ds, const spd::CoopPair& p) {
+  if (p.has_problems) return true;
+  const spd::VehicleFrame* vf = ds.find_vehicle(p.vehicle_frame);
+  const spd::InfraFrame* inf = ds.find_infra(p.infrastructure_frame);
+  return vf == nullptr || vf->has_problems || (inf != nullptr && inf->has_problems);
+}
+
+void run_rule_stages(const BuildOptions& o, BuildReport& report, bool& committed);
 
 }  // namespace
 
+std::vector<std::string> stage_names() {
+  std::vector<std::string> out;
+  for (const auto& s : stage_table()) out.push_back(s.name);
+  return out;
+}
+
+std::vector<std::string> stages_reading(const std::string& stage) {
+  std::vector<std::string> out{stage};
+  // The table is in data-flow order, so one pass collects the transitive readers.
+  for (const auto& s : stage_table())
+    for (const auto& n : s.needs)
+      if (std::find(out.begin(), out.end(), n) != out.end() &&
+          std::find(out.begin(), out.end(), s.name) == out.end()) {
+        out.push_back(s.name);
+        break;
+      }
+  out.erase(out.begin());
+  return out;
+}
+
 BuildReport run_build(const BuildOptions& o) {
-  BuildReport report;
+  std::string known;
+  for (const auto& s : stage_table()) known += std::string(known.empty() ? "" : ", ") + s.name;
   bool any_rule_stage = false;
-  for (const auto& s : o.stages) {
-    const bool rule = std::find(db::kRuleStages.begin(), db::kRuleStages.end(), s) != db::kRuleStages.end();
-    if (!rule && s != "drafts" && s != "checks")
-      throw std::runtime_error("unknown stage '" + s + "' (expected keyframes, evidence, planning, cdqa, drafts, checks)");
-    any_rule_stage |= rule;
+  for (const auto& name : o.stages) {
+    const Stage* s = find_stage(name);
+    if (!s) throw std::runtime_error("unknown stage '" + name + "' (expected " + known + ")");
+    any_rule_stage |= s->run != nullptr;
   }
-  if (any_rule_stage) run_rule_stages(o, report);
+  // One writer for the whole run: two builds interleaving their stages on one database left
+  // rows of one build's stage deleted by the other's (and marked done).
+  const db::WriterLock lock(o.work_db, o.wait);
+  const bool created = !std::filesystem::exists(o.work_db);
+  bool committed = false;
+  BuildReport report;
+  try {
+    if (any_rule_stage) run_rule_stages(o, report, committed);
+  } catch (...) {
+    // A database this run created and never committed to holds only the schema: remove it, so
+    // a failed first build does not look like an empty, valid one.
+    if (created && !committed) {
+      std::error_code ec;
+      for (const char* suffix : {"", "-wal", "-shm", "-journal"})
+        std::filesystem::remove(o.work_db.string() + suffix, ec);
+    }
+    throw;
+  }
   const auto has = [&](const char* s) { return std::find(o.stages.begin(), o.stages.end(), s) != o.stages.end(); };
   DraftOptions d = o.drafts;
   d.spd_root = o.spd_root;
@@ -163,7 +311,7 @@ BuildReport run_build(const BuildOptions& o) {
 
 namespace {
 
-void run_rule_stages(const BuildOptions& o, BuildReport& report) {
+void run_rule_stages(const BuildOptions& o, BuildReport& report, bool& committed) {
   const Rules rules = load_rules(o.rules_file.empty() ? default_rules_path() : o.rules_file);
   const SequenceSplit split = load_split(o.split_file.empty() ? default_split_path() : o.split_file);
   const TemplateSet templates = load_templates(o.templates_dir.empty() ? templates_dir() : o.templates_dir);
@@ -177,16 +325,20 @@ void run_rule_stages(const BuildOptions& o, BuildReport& report) {
   for (const auto& p : ds.problems) report.problems.push_back(spd::to_string(p));
   if (!ds.problems.empty() && !o.allow_problems) {
     std::string msg = o.spd_root.string() + ": the reader found " + std::to_string(ds.problems.size()) +
-                      " problem(s) (see covlm inspect; --allow-problems builds anyway):";
+                      " problem(s) (see covlm inspect; --allow-problems builds without the frames they concern):";
     for (size_t i = 0; i < std::min<size_t>(ds.problems.size(), 20); ++i) msg += "\n  " + report.problems[i];
     throw std::runtime_error(msg);
   }
   log(o.log, "read %zu vehicle, %zu roadside frames, %zu pairs in %.2f s\n", ds.vehicle.size(),
       ds.infra.size(), ds.coop.size(), report.read_seconds);
 
-  // Sequences of the kept splits, from the cooperative pairs.
+  // Sequences of the kept splits, from the cooperative pairs the reader had nothing against.
   std::map<std::string, Sequence> by_id;
   for (const auto& p : ds.coop) {
+    if (pair_affected(ds, p)) {
+      report.excluded_pairs.push_back(p.vehicle_frame);
+      continue;
+    }
     const std::string sp = split.lookup(p.vehicle_sequence);
     if (std::find(rules.keep_splits.begin(), rules.keep_splits.end(), sp) == rules.keep_splits.end()) {
       by_id[p.vehicle_sequence].split = "";  // dropped
@@ -197,6 +349,7 @@ void run_rule_stages(const BuildOptions& o, BuildReport& report) {
     s.split = sp;
     s.pairs.push_back(&p);
   }
+  std::sort(report.excluded_pairs.begin(), report.excluded_pairs.end());
   std::vector<Sequence> seqs;
   for (auto& [id, s] : by_id) {
     if (s.split.empty() || s.pairs.empty()) {
@@ -209,19 +362,31 @@ void run_rule_stages(const BuildOptions& o, BuildReport& report) {
   {
     std::map<std::string, size_t> index;
     for (size_t i = 0; i < seqs.size(); ++i) index[seqs[i].id] = i;
-    for (const auto& f : ds.vehicle)
+    for (const auto& f : ds.vehicle) {
+      if (f.has_problems) {
+        ++report.excluded_vehicle_frames;
+        continue;
+      }
       if (auto it = index.find(f.sequence_id); it != index.end()) seqs[it->second].vehicle.push_back(&f);
+    }
   }
+  if (!report.excluded_pairs.empty() || report.excluded_vehicle_frames > 0)
+    log(o.log, "problems allowed: left out %zu cooperative pair(s) (vehicle frames %s) and %d vehicle frame(s) of the ego tracks\n",
+        report.excluded_pairs.size(), quoted_json_list(report.excluded_pairs).c_str(), report.excluded_vehicle_frames);
   parallel_for(seqs.size(), o.threads, [&](size_t i) {
     seqs[i].ego = build_ego_track(seqs[i].vehicle);
     seqs[i].content_digest = sequence_content_digest(ds, seqs[i].pairs, seqs[i].vehicle);
   });
 
   db::WorkDb wdb(o.work_db);
+  wdb.check_integrity();
   const std::string base = std::string(kToolkitVersion) + "|" + rules.sha256 + "|" + split.sha256 + "|" +
                            templates.templates_sha256 + "|" + templates.bundle_sha256;
-  {
-    db::Transaction tx(wdb.conn());
+  // Provenance goes in with the first rows this run commits (or alone at the end when every
+  // sequence was done already), so a run that fails before writing leaves it as it was.
+  bool meta_written = false;
+  const auto write_meta = [&] {
+    if (meta_written) return;
     wdb.set_meta("toolkit_version", kToolkitVersion);
     wdb.set_meta("rules_version", rules.version);
     wdb.set_meta("rules_sha256", rules.sha256);
@@ -232,95 +397,73 @@ void run_rule_stages(const BuildOptions& o, BuildReport& report) {
     wdb.set_meta("eval_bundle_version", templates.bundle_version);
     wdb.set_meta("eval_bundle_sha256", templates.bundle_sha256);
     wdb.set_meta("spd_root", std::filesystem::absolute(o.spd_root).lexically_normal().string());
-    tx.commit();
-  }
+    wdb.set_meta("reader_problems", std::to_string(ds.problems.size()));
+    wdb.set_meta("reader_problems_allowed", o.allow_problems && !ds.problems.empty() ? "true" : "false");
+    wdb.set_meta("reader_problem_list", quoted_json_list(report.problems));
+    wdb.set_meta("excluded_pairs", quoted_json_list(report.excluded_pairs));
+    meta_written = true;
+  };
 
   auto digest = [&](const std::string& stage, const Sequence& s) {
     return sha256_hex(base + "|" + stage + "|" + s.content_digest);
   };
 
-  for (const std::string& stage : db::kRuleStages) {
-    if (std::find(o.stages.begin(), o.stages.end(), stage) == o.stages.end()) continue;
+  for (const Stage& stage : stage_table()) {
+    if (!stage.run || std::find(o.stages.begin(), o.stages.end(), stage.name) == o.stages.end()) continue;
     auto t0 = Clock::now();
     StageReport sr;
-    sr.stage = stage;
+    sr.stage = stage.name;
     std::vector<size_t> pending;
     for (size_t i = 0; i < seqs.size(); ++i) {
-      if (wdb.stage_done(stage, seqs[i].id, digest(stage, seqs[i]))) {
+      if (wdb.stage_done(stage.name, seqs[i].id, digest(stage.name, seqs[i]))) {
         ++sr.sequences_skipped;
         continue;
       }
-      if (stage != "keyframes" && !wdb.stage_done("keyframes", seqs[i].id, digest("keyframes", seqs[i])))
-        throw std::runtime_error("stage '" + stage + "' needs the keyframes stage for sequence " + seqs[i].id +
-                                 " with the current inputs: run --stages keyframes first");
-      if (stage == "cdqa")
-        for (const char* need : {"evidence", "planning"})
-          if (!wdb.stage_done(need, seqs[i].id, digest(need, seqs[i])))
-            throw std::runtime_error(std::string("stage 'cdqa' needs the ") + need + " stage for sequence " +
-                                     seqs[i].id + ": run --stages " + need + " first");
+      for (const auto& need : stage.needs)
+        if (!wdb.stage_done(need, seqs[i].id, digest(need, seqs[i])))
+          throw std::runtime_error("stage '" + std::string(stage.name) + "' needs the " + need + " stage for sequence " +
+                                   seqs[i].id + " with the current inputs: run --stages " + need + " first");
       pending.push_back(i);
     }
 
     // Inputs from the database are loaded here, on this thread: a connection is not shared.
-    std::vector<std::vector<FrameRecord>> frames(pending.size());
-    std::vector<std::vector<std::vector<ObjectRecord>>> objects(pending.size());
-    std::vector<std::vector<PlanningTarget>> plans(pending.size());
-    std::vector<std::vector<FrameCdqa>> cdqa(pending.size());
-    if (stage != "keyframes")
-      for (size_t k = 0; k < pending.size(); ++k) {
-        frames[k] = wdb.frames(seqs[pending[k]].id);
-        if (stage == "cdqa")
-          for (const auto& f : frames[k]) {
-            objects[k].push_back(wdb.objects(f.sample_id));
-            plans[k].push_back(wdb.plan(f.sample_id).value_or(PlanningTarget{}));
-          }
-      }
+    std::vector<SequenceRows> rows(pending.size());
+    for (size_t k = 0; k < pending.size(); ++k) rows[k] = load_inputs(wdb, stage, seqs[pending[k]].id);
 
     parallel_for(pending.size(), o.threads, [&](size_t k) {
-      const Sequence& s = seqs[pending[k]];
-      if (stage == "keyframes") {
-        frames[k] = key_frames_of(ds, s, rules);
-      } else if (stage == "evidence") {
-        const SequenceTracks tracks = build_tracks(ds, s.pairs);
-        for (const auto& f : frames[k])
-          if (const spd::CoopPair* pair = ds.find_coop(f.vehicle_frame))
-            objects[k].push_back(build_frame_evidence(ds, *pair, tracks, s.ego, rules));
-          else
-            objects[k].emplace_back();
-      } else if (stage == "planning") {
-        for (const auto& f : frames[k]) {
-          const EgoPose* key = pose_at_time(s.ego, f.vehicle_timestamp_us);
-          plans[k].push_back(key ? plan_at(s.ego, *key, rules.planning) : PlanningTarget{});
-        }
-      } else {
-        for (size_t i = 0; i < frames[k].size(); ++i)
-          cdqa[k].push_back(build_frame_cdqa(frames[k][i], objects[k][i], plans[k][i], templates, rules));
-      }
+      stage.run(StageInput{ds, seqs[pending[k]], rules, templates}, rows[k]);
     });
 
+    const std::vector<std::string> readers = stages_reading(stage.name);
     for (size_t k = 0; k < pending.size(); ++k) {
       const Sequence& s = seqs[pending[k]];
       db::Transaction tx(wdb.conn());
-      if (stage == "keyframes") {
-        wdb.replace_frames(s.id, frames[k]);
-      } else if (stage == "evidence") {
-        for (size_t i = 0; i < frames[k].size(); ++i) wdb.replace_objects(frames[k][i].sample_id, objects[k][i]);
-      } else if (stage == "planning") {
-        for (size_t i = 0; i < frames[k].size(); ++i) wdb.replace_plan(frames[k][i].sample_id, plans[k][i]);
-      } else {
-        for (size_t i = 0; i < frames[k].size(); ++i)
-          wdb.replace_cdqa(frames[k][i].sample_id, cdqa[k][i], templates.conditions);
-      }
-      wdb.clear_later_stages(stage, s.id);
-      wdb.mark_stage_done(stage, s.id, digest(stage, s));
+      // The rows read above are the current ones only while the stages that wrote them are
+      // still marked done with the same digests (rewriting a stage clears its readers' marks in
+      // the same transaction): recheck inside the transaction that writes.
+      for (const auto& need : stage.needs)
+        if (!wdb.stage_done(need, s.id, digest(need, s)))
+          throw std::runtime_error("stage '" + std::string(stage.name) + "', sequence " + s.id + ": its " + need +
+                                   " rows changed while it ran (another writer?); run the build again");
+      write_meta();
+      stage.store(wdb, s.id, rows[k], templates);
+      wdb.clear_stages(readers, s.id);
+      wdb.mark_stage_done(stage.name, s.id, digest(stage.name, s));
       tx.commit();
-      sr.frames += static_cast<int>(frames[k].size());
+      committed = true;
+      sr.frames += static_cast<int>(rows[k].frames.size());
       ++sr.sequences_run;
     }
     sr.seconds = since(t0);
-    log(o.log, "stage %-9s %3d sequences run, %3d already done, %5d frames, %.2f s\n", stage.c_str(),
+    log(o.log, "stage %-9s %3d sequences run, %3d already done, %5d frames, %.2f s\n", stage.name,
         sr.sequences_run, sr.sequences_skipped, sr.frames, sr.seconds);
     report.stages.push_back(sr);
+  }
+  if (!meta_written) {
+    db::Transaction tx(wdb.conn());
+    write_meta();
+    tx.commit();
+    committed = true;
   }
 }
 

@@ -24,7 +24,8 @@ struct BuildOptions {
   std::filesystem::path rules_file;  // empty: templates/rules-v1.json
   std::filesystem::path templates_dir;  // empty: templates_dir()
   int threads = 0;                   // 0: hardware threads
-  bool allow_problems = false;       // build even when the reader reports problems
+  bool allow_problems = false;       // build without the frames the reader reports problems for
+  bool wait = false;                 // wait for another build of the same database instead of refusing
   FILE* log = stderr;                // progress and timings; nullptr for silence
   DraftOptions drafts;               // the drafts and checks stages (paths filled from the above)
 };
@@ -40,13 +41,24 @@ struct BuildReport {
   double read_seconds = 0;
   std::vector<StageReport> stages;
   std::vector<std::string> problems;  // the reader's, when allowed
+  // With problems allowed: the vehicle frame ids of the cooperative pairs left out because a
+  // problem concerns the pair, its vehicle or its roadside frame (sorted; ids quoted as read).
+  std::vector<std::string> excluded_pairs;
+  int excluded_vehicle_frames = 0;    // left out of the ego tracks for the same reason
   int dropped_sequences = 0;          // in no kept split (test, or not listed)
   std::optional<DraftReport> drafts;
   std::optional<CheckStageReport> checks;
 };
 
 // Throws std::runtime_error with a clear message on bad input (reader problems unless allowed,
-// a bad rules/split/templates file, a stage run before the stage it needs).
+// a bad rules/split/templates file, a stage run before the stage it needs, a damaged database,
+// another build holding the database). A build that fails before committing anything leaves a
+// database it created absent and an existing one's provenance (meta) untouched.
 BuildReport run_build(const BuildOptions& options);
+
+// The stages in data-flow order: keyframes, evidence, planning, cdqa, drafts, checks.
+std::vector<std::string> stage_names();
+// The stages whose rows are computed from `stage`'s, directly or not (its invalidation set).
+std::vector<std::string> stages_reading(const std::string& stage);
 
 }  // namespace covlm

@@ -1,4 +1,6 @@
 // covlm: one binary, one subcommand per job (see README "Commands").
+#include <CLI/CLI.hpp>
+
 #include <cstdio>
 #include <cstring>
 #include <exception>
@@ -8,6 +10,10 @@
 #include "covlm/version.h"
 
 namespace {
+
+constexpr int kUsageError = 2;
+// CLI::ExitCodes: IncorrectConstruction (100) up to BaseClass (127).
+constexpr int kCli11FirstCode = 100, kCli11LastCode = 127;
 
 struct Command {
   std::string_view name;
@@ -20,7 +26,7 @@ constexpr Command kCommands[] = {
     {"inspect", covlm::cli::RunInspect, "read a V2X-Seq-SPD tree; print its summary and every problem"},
     {"build", covlm::cli::RunBuild, "fill the work database: rule layers, then drafts (HTTP or offline) and checks"},
     {"stats", covlm::cli::RunStats, "print the benchmark figures of a work database"},
-    {"export", covlm::cli::RunExport, "write release files (so far: the L1 files) from a work database"},
+    {"export", covlm::cli::RunExport, "write the benchmark release (or only its L1 files) from a work database"},
     {"review", covlm::cli::RunReview, "the human review: window, sheets, mark, import, status, merge, ..."},
     {"audit", covlm::cli::RunAudit, "the two-reviewer audit: sample, adjudicate, report"},
     {"eval", covlm::cli::RunEval, "score CDQA or CP predictions against a release"},
@@ -56,7 +62,13 @@ int main(int argc, char** argv) {
   for (const auto& c : kCommands) {
     if (c.name != first) continue;
     try {
-      return c.run(argc - 1, argv + 1);
+      // Every usage error exits 2: CLI11's own exit codes (100 and up, from CLI11_PARSE) and
+      // the CLI::ValidationError a command throws after parsing are mapped here, in one place.
+      const int rc = c.run(argc - 1, argv + 1);
+      return rc >= kCli11FirstCode && rc <= kCli11LastCode ? kUsageError : rc;
+    } catch (const CLI::Error& e) {
+      std::fprintf(stderr, "covlm %s: usage error: %s\n", argv[1], e.what());
+      return kUsageError;
     } catch (const std::exception& e) {
       std::fprintf(stderr, "covlm %s: error: %s\n", argv[1], e.what());
       return 1;

@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "cli/commands.h"
+#include "cli/options.h"
 #include "cli/review_hooks.h"
 #include "db/audit_db.h"
 #include "db/review_db.h"
@@ -30,7 +31,7 @@ int Sample(int argc, char** argv) {
   std::string work, strata = "layer,group", layers = "L3,L4";
   db::AuditSampleOptions o;
   app.add_option("--work", work, "work database")->required()->check(CLI::ExistingFile);
-  app.add_option("--n", o.n, "sample size")->capture_default_str();
+  app.add_option("--n", o.n, "sample size")->capture_default_str()->check(Finite(1, 1e9));
   app.add_option("--seed", o.seed, "seed (the same seed and pool give the same sample anywhere)")->required();
   app.add_option("--strata", strata, "columns: layer, group, split, template")->capture_default_str();
   app.add_option("--layers", layers, "layers of the pool")->capture_default_str();

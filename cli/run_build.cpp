@@ -5,6 +5,7 @@
 
 #include "builder/build.h"
 #include "cli/commands.h"
+#include "cli/options.h"
 #include "db/work_db.h"
 
 namespace covlm::cli {
@@ -41,8 +42,11 @@ int RunBuild(int argc, char** argv) {
   app.add_option("--rules", o.rules_file, "rules file (default: templates/rules-v1.json)")->check(CLI::ExistingFile);
   app.add_option("--templates", o.templates_dir, "templates folder (default: the toolkit's)")
       ->check(CLI::ExistingDirectory);
-  app.add_option("--threads", o.threads, "worker threads (0: one per core); results do not depend on it");
-  app.add_flag("--allow-problems", o.allow_problems, "build even when the reader reports problems");
+  app.add_option("--threads", o.threads, "worker threads (0: one per core); results do not depend on it")
+      ->check(Threads());
+  app.add_flag("--allow-problems", o.allow_problems,
+               "build without the frames the reader reports problems for (listed, and recorded in the database)");
+  app.add_flag("--wait", o.wait, "wait for another build of the same work database to finish instead of refusing");
 
   auto* g = app.add_option_group("Drafting", "the drafts stage (docs/drafting.md)");
   auto* drafter = g->add_option("--drafter", o.drafts.drafter, "http (a Qwen3-VL server) or offline (composed from the records)")
@@ -53,17 +57,23 @@ int RunBuild(int argc, char** argv) {
   g->add_option("--vlm-url", c.base_urls, "server base URL, repeatable (requests go to the least busy); default http://127.0.0.1:8000");
   g->add_option("--model", c.model, "served model name, e.g. Qwen/Qwen3-VL-32B-Instruct");
   g->add_option("--api-key-env", c.api_key_env, "NAME of the environment variable holding the API key (the key itself is never logged or stored)");
-  g->add_option("--max-in-flight", c.max_in_flight, "requests in flight over all servers")->capture_default_str();
-  g->add_option("--max-in-flight-per-server", c.max_in_flight_per_endpoint, "requests in flight per server")->capture_default_str();
-  g->add_option("--connect-timeout", c.connect_timeout_s, "seconds")->capture_default_str();
-  g->add_option("--timeout", c.total_timeout_s, "seconds per attempt, connect to last byte")->capture_default_str();
-  g->add_option("--retries", c.max_retries, "retries for 429, 5xx and dropped connections")->capture_default_str();
-  g->add_option("--max-tokens", c.max_tokens, "max_tokens per request")->capture_default_str();
+  g->add_option("--max-in-flight", c.max_in_flight, "requests in flight over all servers")
+      ->capture_default_str()->check(Finite(1, 4096));
+  g->add_option("--max-in-flight-per-server", c.max_in_flight_per_endpoint, "requests in flight per server")
+      ->capture_default_str()->check(Finite(1, 4096));
+  g->add_option("--connect-timeout", c.connect_timeout_s, "seconds")->capture_default_str()->check(Finite(0.001, 86400));
+  g->add_option("--timeout", c.total_timeout_s, "seconds per attempt, connect to last byte")
+      ->capture_default_str()->check(Finite(0.001, 86400));
+  g->add_option("--retries", c.max_retries, "retries for 429, 5xx and dropped connections")
+      ->capture_default_str()->check(Finite(0, 1000));
+  g->add_option("--max-tokens", c.max_tokens, "max_tokens per request")->capture_default_str()->check(Finite(1, 1e6));
   g->add_option("--seed", c.seed, "sampling seed (temperature is 0)")->capture_default_str();
-  g->add_option("--image-budget", o.drafts.image_pixel_budget, "pixels per image sent (sides multiples of 32)")->capture_default_str();
-  g->add_option("--max-attempts", o.drafts.max_attempts, "attempts per item when a draft fails a check")->capture_default_str();
+  g->add_option("--image-budget", o.drafts.image_pixel_budget, "pixels per image sent (sides multiples of 32)")
+      ->capture_default_str()->check(Finite(1024, 1e9));
+  g->add_option("--max-attempts", o.drafts.max_attempts, "attempts per item when a draft fails a check")
+      ->capture_default_str()->check(Finite(1, 100));
   g->add_flag("--refresh", o.drafts.refresh, "ask the server again even for cached requests");
-  g->add_option("--limit", o.drafts.limit, "draft at most this many items in this run");
+  g->add_option("--limit", o.drafts.limit, "draft at most this many items in this run")->check(Finite(0, 1e12));
   CLI11_PARSE(app, argc, argv);
 
   o.drafts.layers = split_list(layers);

@@ -7,7 +7,6 @@
 #include "cli/commands.h"
 #include "db/review_db.h"
 #include "db/work_db.h"
-#include "exports/l1_files.h"
 #include "exports/release.h"
 
 namespace covlm::cli {
@@ -30,18 +29,19 @@ int RunExport(int argc, char** argv) {
   app.add_option("--eval-split", o.eval_split, "frames of the evaluation prompts: val, train or all")
       ->check(CLI::IsMember({"val", "train", "all"}))->capture_default_str();
   app.add_flag("--cdqa-all-frames", o.cdqa_eval_all_frames, "CDQA evaluation on every key frame, not only CP examples");
-  app.add_option("--layers", layers, "L1: only the L1 files (the public loader's l1_perception/, l1_motion_refined/)");
+  app.add_option("--layers", layers,
+                 "L1: only the L1 files (l1_perception/, l1_motion_refined/), into a new release or, with --force, "
+                 "replacing those folders of an existing one (its manifest is updated)")
+      ->check(CLI::IsMember({"L1"}));
   CLI11_PARSE(app, argc, argv);
 
   if (layers == "L1") {
-    std::filesystem::create_directories(o.out);
-    db::WorkDb wdb(o.work_db);
-    const auto r = exports::write_l1_files(wdb, o.out);
-    std::printf("wrote %d files for %d frames under %s (l1_perception/, l1_motion_refined/)\n", r.files, r.frames,
-                o.out.string().c_str());
+    o.layers = {"L1"};
+    const exports::ReleaseReport r = exports::write_release(o);
+    std::printf("release %s: wrote the L1 files of %d frames; manifest lists %d files\n", r.out.string().c_str(),
+                r.frames, r.files);
     return 0;
   }
-  if (!layers.empty()) throw CLI::ValidationError("--layers", "only L1 can be exported alone");
 
   std::map<std::string, std::string> status;
   {

@@ -10,6 +10,7 @@
 #include "builder/spd/reader.h"
 #include "builder/spd/summary.h"
 #include "cli/commands.h"
+#include "cli/options.h"
 
 namespace covlm::cli {
 
@@ -24,11 +25,11 @@ int RunInspect(int argc, char** argv) {
       ->required()
       ->check(CLI::ExistingDirectory);
   app.add_option("--threads", threads, "reader threads (0: one per hardware thread)")
-      ->check(CLI::NonNegativeNumber);
+      ->check(Threads());
   app.add_option("--rotation-tolerance", options.rotation_tolerance,
                  "largest |R^T R - I| accepted in a calibration rotation")
       ->capture_default_str()
-      ->check(CLI::NonNegativeNumber);
+      ->check(Finite(0, 1));
   app.add_flag("--json", as_json, "print one JSON document {summary, problems, read_seconds}");
   try {
     app.parse(argc, argv);

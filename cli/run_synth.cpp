@@ -7,6 +7,7 @@
 
 #include "builder/synth/tree.h"
 #include "cli/commands.h"
+#include "cli/options.h"
 
 namespace covlm::cli {
 
@@ -17,20 +18,20 @@ int RunSynth(int argc, char** argv) {
   std::string out, images = "all", noise = "default", ego = "auto";
   app.add_option("--out", out, "output folder DIR (refused if it exists, unless --force)")->required();
   app.add_option("--seed", o.seed, "random seed; the same seed and options give the same bytes")->required();
-  app.add_option("--sequences", o.sequences, "number of sequences (1..95)")->capture_default_str();
-  app.add_option("--frames", o.frames, "vehicle frames per sequence, at 10 Hz")->capture_default_str();
-  app.add_option("--width", o.width, "image width in pixels")->capture_default_str();
-  app.add_option("--height", o.height, "image height in pixels")->capture_default_str();
+  app.add_option("--sequences", o.sequences, "number of sequences (1..95)")->capture_default_str()->check(Finite(1, 95));
+  app.add_option("--frames", o.frames, "vehicle frames per sequence, at 10 Hz")->capture_default_str()->check(Finite(1, 100000));
+  app.add_option("--width", o.width, "image width in pixels")->capture_default_str()->check(Finite(16, 16384));
+  app.add_option("--height", o.height, "image height in pixels")->capture_default_str()->check(Finite(16, 16384));
   app.add_option("--images", images, "which frames get JPEGs: all, keyframes or none")->capture_default_str();
   app.add_option("--noise", noise, "label and calibration noise: default or off")->capture_default_str();
   app.add_option("--threads", o.threads, "render workers (0: one per core); never changes the output")
-      ->capture_default_str();
+      ->capture_default_str()->check(Threads());
   app.add_option("--ego-script", ego,
                  "force one ego script on every sequence: auto, straight, right-turn, left-turn, stop-and-go, lane-change")
       ->capture_default_str();
-  app.add_option("--ego-speed", o.ego_speed, "speed of the straight script, m/s")->capture_default_str();
-  app.add_option("--actors-min", o.actors_min, "fewest actors per sequence")->capture_default_str();
-  app.add_option("--actors-max", o.actors_max, "most actors per sequence")->capture_default_str();
+  app.add_option("--ego-speed", o.ego_speed, "speed of the straight script, m/s")->capture_default_str()->check(Finite(0, 60));
+  app.add_option("--actors-min", o.actors_min, "fewest actors per sequence")->capture_default_str()->check(Finite(0, 1000));
+  app.add_option("--actors-max", o.actors_max, "most actors per sequence")->capture_default_str()->check(Finite(0, 1000));
   app.add_flag("--no-roadside-only", o.no_roadside_only, "drop every actor only the roadside would see");
   app.add_flag("--single-frame-actor", o.single_frame_actor, "add one actor per sequence seen in a single frame");
   app.add_flag("--force", o.force, "replace an existing DIR (only after a successful run)");

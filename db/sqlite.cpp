@@ -6,7 +6,13 @@
 namespace covlm::db {
 
 void throw_sqlite(sqlite3* db, int rc, const char* what, const char* file, int line) {
-  std::string msg = std::string("SQLite error ") + std::to_string(rc) + " (" + sqlite3_errstr(rc) + ")";
+  std::string msg;
+  // A damaged file is the user's to fix, so it is named, whatever else the message says.
+  if ((rc & 0xff) == SQLITE_CORRUPT || (rc & 0xff) == SQLITE_NOTADB) {
+    const char* name = db ? sqlite3_db_filename(db, "main") : nullptr;
+    msg = std::string(name && *name ? name : "the database") + ": the database file is corrupt; ";
+  }
+  msg += std::string("SQLite error ") + std::to_string(rc) + " (" + sqlite3_errstr(rc) + ")";
   if (db) msg += std::string(": ") + sqlite3_errmsg(db);
   msg += std::string(" in ") + what + " at " + file + ":" + std::to_string(line);
   throw SqliteError(msg);

@@ -1,6 +1,9 @@
 #include "db/work_db.h"
 
 #include <algorithm>
+#include <cmath>
+#include <initializer_list>
+#include <stdexcept>
 
 #include "db/drafts_db.h"
 #include "db/review_db.h"
@@ -122,6 +125,16 @@ CREATE TABLE IF NOT EXISTS request_cache(
 
 json to_json_or_null(const std::string& s) { return s.empty() ? json() : json::parse(s); }
 
+// A derived number that is not finite (a speed over a zero time step, a distance from a 1e308
+// coordinate) must never be stored: SQLite would keep it, JSON would print it as null and the
+// text as "inf m". The stage fails instead, naming the frame and the field.
+void require_finite(const std::string& sample_id, const char* what, std::initializer_list<std::pair<const char*, double>> values) {
+  for (const auto& [field, v] : values)
+    if (!std::isfinite(v))
+      throw std::runtime_error(sample_id + ": " + what + " field " + field + " is not a finite number (" +
+                               std::to_string(v) + "); refusing to store it (covlm inspect names the input at fault)");
+}
+
 }  // namespace
 
 WorkDb::WorkDb(const std::filesystem::path& path, Durability durability)
@@ -175,11 +188,22 @@ void WorkDb::mark_stage_done(const std::string& stage, const std::string& sequen
   s.bind(1, stage).bind(2, sequence_id).bind(3, digest).run();
 }
 
-void WorkDb::clear_later_stages(const std::string& stage, const std::string& sequence_id) {
-  // What reads each stage's rows: keyframes feeds everything; evidence and planning feed cdqa.
-  std::vector<std::string> dependants;
-  if (stage == "keyframes") dependants = {"evidence", "planning", "cdqa"};
-  else if (stage == "evidence" || stage == "planning") dependants = {"cdqa"};
+void WorkDb::check_integrity() {
+  Statement s(conn_, "PRAGMA quick_check");
+  std::string report;
+  while (s.step()) {
+    const std::string line = s.text(0);
+    if (line == "ok") continue;
+    if (!report.empty()) report += "; ";
+    report += line;
+    if (report.size() > 300) break;
+  }
+  if (!report.empty())
+    throw SqliteError(conn_.path() + ": the work database is corrupt (PRAGMA quick_check: " + report +
+                      "); restore it from a copy, or delete it and build again");
+}
+
+void WorkDb::clear_stages(const std::vector<std::string>& dependants, const std::string& sequence_id) {
   Statement s(conn_, "DELETE FROM stage_progress WHERE stage = ? AND sequence_id = ?");
   for (const auto& d : dependants) {
     ResetGuard g(s);
@@ -253,6 +277,13 @@ void WorkDb::replace_objects(const std::string& sample_id, const std::vector<Obj
               "motion_state, smoothed_speed_mps, yaw_change_deg, track_frames_in_window, window_extent_sec, "
               "future_distance_m) VALUES(?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)");
   for (const auto& o : objects) {
+    require_finite(sample_id, ("object " + std::to_string(o.object_index)).c_str(),
+                   {{"ego_match_m", o.ego_match_m}, {"infra_match_m", o.infra_match_m}, {"local_x", o.local_x},
+                    {"local_y", o.local_y}, {"x_lateral", o.x_lateral}, {"y_forward", o.y_forward},
+                    {"distance_m", o.distance_m}, {"bearing_deg", o.bearing_deg}, {"speed_mps", o.speed_mps},
+                    {"yaw_rad", o.yaw_rad}, {"smoothed_speed_mps", o.smoothed_speed_mps},
+                    {"yaw_change_deg", o.yaw_change_deg}, {"window_extent_sec", o.window_extent_sec},
+                    {"future_distance_m", o.future_distance_m.value_or(0.0)}});
     ResetGuard g(s);
     s.bind(1, sample_id).bind(2, o.object_index).bind(3, o.coop_token).bind(4, o.track_id)
         .bind(5, o.category).bind(6, o.category_raw).bind(7, source_view_name(o.source))
@@ -312,8 +343,12 @@ std::vector<ObjectRecord> WorkDb::objects(const std::string& sample_id) {
 }
 
 void WorkDb::replace_plan(const std::string& sample_id, const PlanningTarget& p) {
+  require_finite(sample_id, "plan", {{"v0", p.v0}, {"v_first", p.v_first}, {"v_last", p.v_last}, {"psi", p.psi}});
   json w = json::array();
-  for (const auto& v : p.waypoints) w.push_back({v.x(), v.y()});
+  for (const auto& v : p.waypoints) {
+    require_finite(sample_id, "plan", {{"waypoint x", v.x()}, {"waypoint y", v.y()}});
+    w.push_back({v.x(), v.y()});
+  }
   Statement s(conn_, "INSERT INTO plans(sample_id, complete, waypoints, v0, v_first, v_last, psi, command, "
                      "command_id, maneuver) VALUES(?,?,?,?,?,?,?,?,?,?) ON CONFLICT(sample_id) DO UPDATE SET "
                      "complete=excluded.complete, waypoints=excluded.waypoints, v0=excluded.v0, "

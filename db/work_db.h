@@ -19,9 +19,6 @@ namespace covlm::db {
 
 inline constexpr int kSchemaVersion = 4;
 
-// The rule stages, in data-flow order; a stage's output depends on every earlier stage.
-inline const std::vector<std::string> kRuleStages = {"keyframes", "evidence", "planning", "cdqa"};
-
 class WorkDb {
  public:
   // Creates the file and the schema if needed; migrates older schemas; refuses newer ones.
@@ -33,11 +30,16 @@ class WorkDb {
   std::optional<std::string> meta(const std::string& key);
   std::map<std::string, std::string> all_meta();
 
+  // `PRAGMA quick_check`; throws naming the file when the database is damaged. A build runs it
+  // on open, before writing anything on top of a damaged file.
+  void check_integrity();
+
   // Resumption: a stage is done for a sequence when its rows were committed with the inputs'
-  // digest; writing a stage for a sequence clears the marks of the stages that read it.
+  // digest; writing a stage for a sequence clears the marks of the stages that read it (which
+  // ones: the builder's stage table, builder/build.h).
   bool stage_done(const std::string& stage, const std::string& sequence_id, const std::string& digest);
   void mark_stage_done(const std::string& stage, const std::string& sequence_id, const std::string& digest);
-  void clear_later_stages(const std::string& stage, const std::string& sequence_id);
+  void clear_stages(const std::vector<std::string>& stages, const std::string& sequence_id);
   int stage_sequences_done(const std::string& stage);
 
   // keyframes (replacing a sequence's frames deletes its rows in every later layer)

@@ -3,9 +3,10 @@
 #include <cmath>
 #include <cstdio>
 #include <stdexcept>
-#include <unistd.h>
+#include <string_view>
 
 #include "builder/spd/writer.h"
+#include "exports/release_target.h"
 
 namespace covlm::exports {
 namespace fs = std::filesystem;
@@ -114,22 +115,21 @@ ojson l1_motion_json(const FrameRecord& f, const std::vector<ObjectRecord>& obje
 L1ExportReport write_l1_files(db::WorkDb& db, const fs::path& out_dir) {
   L1ExportReport rep;
   const ojson prov = provenance_from_meta(db);
-  const fs::path stage = out_dir / (".l1-staging-" + std::to_string(::getpid()));
-  fs::remove_all(stage);
   const auto frames = db.frames();
   if (frames.empty()) throw std::runtime_error(db.conn().path() + ": no key frames: run covlm build first");
   for (const auto& f : frames) {
     const auto objects = db.objects(f.sample_id);
-    spd::write_text_file(stage / "l1_perception" / (f.sample_id + ".json"), l1_perception_json(f, objects, prov).dump(1) + "\n");
-    spd::write_text_file(stage / "l1_motion_refined" / (f.sample_id + ".json"), l1_motion_json(f, objects, prov).dump(1) + "\n");
+    for (const char* sub : {"l1_perception", "l1_motion_refined"}) {
+      const std::string rel = std::string(sub) + "/" + f.sample_id + ".json";
+      if (const std::string why = unsafe_release_path(rel); !why.empty())
+        throw std::runtime_error(db.conn().path() + ": frame " + f.sample_id + ": refusing to write " + why);
+      const ojson j = std::string_view(sub) == "l1_perception" ? l1_perception_json(f, objects, prov)
+                                                               : l1_motion_json(f, objects, prov);
+      spd::write_text_file(out_dir / rel, j.dump(1) + "\n");
+    }
     ++rep.frames;
     rep.files += 2;
   }
-  for (const char* sub : {"l1_perception", "l1_motion_refined"}) {
-    fs::remove_all(out_dir / sub);
-    fs::rename(stage / sub, out_dir / sub);
-  }
-  fs::remove_all(stage);
   return rep;
 }
 

@@ -25,8 +25,8 @@ struct L1ExportReport {
   int files = 0;
 };
 
-// Writes both folders under out_dir. Files are staged and renamed into place, so an interrupted
-// export leaves the previous folders (or none), never a half-written one.
+// Writes both folders under out_dir, which the caller stages (write_release writes into its
+// staging folder). A sample id that would not make a safe file name is an error.
 L1ExportReport write_l1_files(db::WorkDb& db, const std::filesystem::path& out_dir);
 
 // Round to a fixed number of decimals so files are identical across platforms and runs.

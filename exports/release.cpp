@@ -26,13 +26,13 @@
 #include "exports/evidence_figure.h"
 #include "exports/l1_files.h"
 #include "exports/release_controls.h"
+#include "exports/release_target.h"
 
 namespace covlm::exports {
 namespace {
 
 using json = nlohmann::json;
 
-constexpr const char* kFormat = "covlm-release-v1";
 constexpr const char* kL2Dir = "l2_scene_v1";
 constexpr const char* kL3Dir = "l3_vlm_qa_v1";
 constexpr const char* kL4Dir = "l4_cot_v1";
@@ -193,6 +193,56 @@ class ReleaseWriter {
   // The V2X-Seq-SPD tree the database was built from (never written to).
   fs::path spd_root() { return wdb_.meta("spd_root").value_or(""); }
 
+  // A partial export (L1 only): the L1 folders from the database; every other file of
+  // `old_release` (empty: none) was linked into the stage by the caller and is kept, with its
+  // manifest entry (the same bytes). The manifest then lists exactly what is there and records
+  // the partial export.
+  void run_l1_only(const fs::path& old_release) {
+    ReadSnapshot snapshot(wdb_.conn());
+    meta_ = wdb_.all_meta();
+    const L1ExportReport r = write_l1_files(wdb_, stage_);
+    rep_.frames = r.frames;
+    json m = {{"format", kReleaseFormat},
+              {"provenance", {{"toolkit_version", kToolkitVersion},
+                              {"built_with_toolkit_version", meta_value(meta_, "toolkit_version")},
+                              {"reader", reader_provenance()}}}};
+    std::map<std::string, json> kept;
+    if (!old_release.empty() && fs::exists(old_release / "manifest.json")) {
+      m = json::parse(read_file_bytes(old_release / "manifest.json"));
+      for (const auto& e : m.value("files", json::array())) kept[e.value("path", "")] = e;
+    }
+    const std::string root = stage_.generic_string() + "/";
+    for (const auto& e : fs::recursive_directory_iterator(stage_)) {
+      if (!e.is_regular_file()) continue;
+      const std::string rel = e.path().generic_string().substr(root.size());
+      const auto k = kept.find(rel);
+      const bool l1 = rel.rfind("l1_", 0) == 0;
+      if (!l1 && k != kept.end() && k->second.value("size", int64_t{-1}) == static_cast<int64_t>(e.file_size()))
+        hashed_[rel] = {k->second.value("sha256", ""), static_cast<int64_t>(e.file_size())};
+      else
+        hashed_[rel] = {sha256_file_hex(e.path()), static_cast<int64_t>(e.file_size())};
+    }
+    json files = json::array();
+    for (const auto& [path, h] : hashed_) {
+      files.push_back({{"path", path}, {"sha256", h.first}, {"size", h.second}});
+      ++rep_.files;
+      rep_.bytes += h.second;
+    }
+    m["files"] = std::move(files);
+    json& partial = m["partial_exports"];
+    if (!partial.is_array()) partial = json::array();
+    partial.push_back({{"layers", {"L1"}},
+                       {"frames", r.frames},
+                       {"toolkit_version", kToolkitVersion},
+                       {"rules_sha256", meta_value(meta_, "rules_sha256")},
+                       {"templates_sha256", meta_value(meta_, "templates_sha256")},
+                       {"reader", reader_provenance()}});
+    const std::string text = m.dump(1) + "\n";
+    put("manifest.json", text);
+    ++rep_.files;
+    rep_.bytes += static_cast<int64_t>(text.size());
+  }
+
   void run() {
     ReadSnapshot snapshot(wdb_.conn());
     meta_ = wdb_.all_meta();
@@ -254,6 +304,8 @@ class ReleaseWriter {
   }
   // Hashed from memory as written: reading 100+ MB back for the manifest would cost a second.
   void put(const std::string& rel, const std::string& text) {
+    if (const std::string why = unsafe_release_path(rel); !why.empty())
+      throw std::runtime_error(o_.work_db.string() + ": refusing to write " + why + " into the release");
     spd::write_text_file(stage_ / rel, text);
     hashed_[rel] = {sha256_hex(text), static_cast<int64_t>(text.size())};
   }
@@ -269,6 +321,20 @@ class ReleaseWriter {
       if (hashed_.count(rel)) continue;
       hashed_[rel] = {sha256_file_hex(e.path()), static_cast<int64_t>(e.file_size())};
     }
+  }
+
+  // What the reader said about the source tree at build time (meta keys written by run_build):
+  // whether problems were allowed and which pairs were left out for them.
+  json reader_provenance() const {
+    const auto list = [&](const char* key) {
+      const json j = json::parse(meta_value(meta_, key), nullptr, false);
+      return j.is_array() ? j : json::array();
+    };
+    const std::string n = meta_value(meta_, "reader_problems");
+    return {{"problems", n.empty() ? json() : json(std::stoll(n))},
+            {"problems_allowed", meta_value(meta_, "reader_problems_allowed") == "true"},
+            {"excluded_pairs", list("excluded_pairs")},
+            {"problem_list", list("reader_problem_list")}};
   }
 
   json file_provenance() const {
@@ -620,7 +686,7 @@ class ReleaseWriter {
     for (const char* l : kLayers) exported[l] = 0;
     for (const Version* v : exported_)
       exported[layer_of(v->v.item_id)] = exported[layer_of(v->v.item_id)].get<int>() + 1;
-    const json m = {{"format", kFormat},
+    const json m = {{"format", kReleaseFormat},
                     {"files", std::move(files)},
                     {"provenance",
                      {{"toolkit_version", kToolkitVersion},
@@ -629,6 +695,7 @@ class ReleaseWriter {
                       {"drafters", drafters},
                       {"models", models},
                       {"server_models", server_models},
+                      {"reader", reader_provenance()},
                       {"work_db_drafter", meta_value(meta_, "drafter")},
                       {"work_db_draft_model", meta_value(meta_, "draft_model")}}},
                     {"review",
@@ -685,46 +752,33 @@ ReleaseReport write_release(const ReleaseOptions& options) {
   o.release_prefix = with_separator(o.release_prefix);
   if (o.eval_split != "val" && o.eval_split != "train" && o.eval_split != "all")
     throw std::runtime_error("eval split '" + o.eval_split + "': expected val, train or all");
+  const bool l1_only = !o.layers.empty();
+  if (l1_only && o.layers != std::vector<std::string>{"L1"})
+    throw std::runtime_error("layers: only L1 can be exported alone (or every layer, with none named)");
   if (!fs::is_regular_file(o.work_db))
     throw std::runtime_error(o.work_db.string() + ": no work database (run covlm build first)");
-  fs::path out = o.out.lexically_normal();
-  if (!out.empty() && out.filename().empty()) out = out.parent_path();  // "release/"
-  if (out.empty() || out.filename() == "." || out.filename() == "..")
-    throw std::runtime_error("release folder '" + o.out.string() + "': name a folder");
-  const bool exists = fs::exists(out);
-  if (exists && !o.force) throw std::runtime_error(out.string() + ": exists (pass force to replace it)");
-  if (exists && !fs::is_directory(out)) throw std::runtime_error(out.string() + ": exists and is not a folder");
+  const fs::path out = release_folder(o.out);
   if (lies_within(o.work_db, out))
     throw std::runtime_error(out.string() + ": holds the work database; write the release elsewhere");
-
-  const std::string pid = std::to_string(::getpid());
-  const fs::path stage = out.parent_path() / (out.filename().string() + ".partial-" + pid);
   ReleaseReport rep;
-  ReleaseWriter writer(o, stage, rep);
+  ReleaseWriter writer(o, staging_folder(out), rep);
   if (const fs::path spd = writer.spd_root(); lies_within(out, spd) || lies_within(spd, out))
     throw std::runtime_error(out.string() + ": inside or around the source tree " + spd.string() +
                              ", which is never written to");
+  const ReleaseTarget target = prepare_release_target(out, o.force);
   try {
-    fs::remove_all(stage);
-    fs::create_directories(stage);
-    writer.run();
-    if (exists) {
-      const fs::path old = out.parent_path() / (out.filename().string() + ".old-" + pid);
-      fs::remove_all(old);
-      fs::rename(out, old);
-      try {
-        fs::rename(stage, out);
-      } catch (...) {
-        fs::rename(old, out);
-        throw;
-      }
-      fs::remove_all(old);
+    fs::remove_all(target.stage);
+    fs::create_directories(target.stage);
+    if (l1_only) {
+      if (target.exists) link_release_files(out, target.stage, {"l1_perception", "l1_motion_refined", "manifest.json"});
+      writer.run_l1_only(target.exists ? out : fs::path());
     } else {
-      fs::rename(stage, out);
+      writer.run();
     }
+    install_release(target);
   } catch (...) {
     std::error_code ec;
-    fs::remove_all(stage, ec);
+    fs::remove_all(target.stage, ec);
     throw;
   }
   rep.out = out;

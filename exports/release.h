@@ -114,6 +114,10 @@ struct ReleaseOptions {
   // (the review decisions of issue 5 plug in here).
   std::function<std::string(const db::ItemVersion&)> review_status;
   bool force = false;  // replace an existing `out` (only after the new release is complete)
+  // Empty: the whole release. {"L1"}: only l1_perception/ and l1_motion_refined/, into a new
+  // release or (with force) replacing those two folders of an existing one, whose other files
+  // are kept and whose manifest is rewritten to list what is there now (release_target.h).
+  std::vector<std::string> layers;
   // Where the files the database was built with are; each is checked against the hash the
   // database recorded. Empty: templates_dir(), and the rules / prompts files named by version.
   fs::path templates_dir, rules_file, prompts_file;
@@ -134,10 +138,13 @@ struct ReleaseReport {
   std::vector<std::string> warnings;
 };
 
-// Writes the release into DIR.partial-<pid> beside `out` and renames it to `out` at the end; on
-// any error the staging folder is removed and `out` is untouched. Throws std::runtime_error
-// naming the problem: no work database, `out` exists without `force`, a templates file whose
-// hash differs from the one recorded at build time, a review status that is none of the three.
+// Writes the release into DIR.partial-<pid> beside `out` and swaps it in at the end
+// (exports/release_target.h: the guards, the atomic replacement, leftovers); on any error the
+// staging folder is removed and `out` is untouched. Throws std::runtime_error naming the
+// problem: no work database, `out` refused (exists without `force`, a file, not a release, the
+// source tree or the folder of the work database), a templates file whose hash differs from
+// the one recorded at build time, a review status that is none of the three, an id that would
+// make an unsafe path.
 ReleaseReport write_release(const ReleaseOptions& options);
 
 }  // namespace covlm::exports

@@ -87,7 +87,7 @@ TEST(WorkDb, MetaAndStageProgress) {
   db.mark_stage_done("cdqa", "0003", "d2");
   EXPECT_TRUE(db.stage_done("evidence", "0003", "d1"));
   EXPECT_FALSE(db.stage_done("evidence", "0003", "other-digest"));
-  db.clear_later_stages("evidence", "0003");
+  db.clear_stages({"cdqa"}, "0003");
   EXPECT_FALSE(db.stage_done("cdqa", "0003", "d2"));
   EXPECT_TRUE(db.stage_done("evidence", "0003", "d1"));
 }

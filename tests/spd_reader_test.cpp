@@ -58,7 +58,7 @@ Label make_label(int seed, ObjectClass type) {
   l.track_id = six(2900 + seed);
   l.truncated_state = seed % 3;
   l.occluded_state = (seed + 1) % 3;
-  l.alpha = -0.034323 + 0.1 * seed;
+  l.alpha = -0.034323 + 0.01 * seed;  // stays within [-2 pi, 2 pi] for every seed used
   l.box2d = {865.51 + seed, 567.81, 928.40 + seed, 615.92};
   l.h = 1.570357;
   l.w = 1.8234;

@@ -43,7 +43,9 @@ bool has_complete_horizon(const EgoTrack& track, int64_t t0_us, const PlanningRu
 struct PlanningTarget {
   bool complete = false;
   // [x_lateral (right +), y_forward], metres, at waypoint_times_s. Zero when incomplete.
-  std::array<Eigen::Vector2d, 6> waypoints{};
+  // Spelled out: Eigen's default constructor leaves a vector uninitialised, so `{}` did not zero.
+  std::array<Eigen::Vector2d, 6> waypoints{Eigen::Vector2d::Zero(), Eigen::Vector2d::Zero(), Eigen::Vector2d::Zero(),
+                                           Eigen::Vector2d::Zero(), Eigen::Vector2d::Zero(), Eigen::Vector2d::Zero()};
   double v0 = 0, v_first = 0, v_last = 0, psi = 0;  // m/s, m/s, m/s, rad (right +)
   Command command = Command::Unknown;
   char maneuver = '?';  // 'A'..'E'

@@ -269,14 +269,20 @@ bool parse_digits(std::string_view s, T& out) {
 
 bool FileChecker::as_timestamp(dom::element e, const Path& at, int64_t& out) {
   std::string_view s;
-  int64_t i = 0;
+  int64_t i = -1;
+  bool read = false;
   if (e.type() == dom::element_type::STRING && e.get_string().get(s) == simdjson::SUCCESS) {
-    if (parse_digits(s, out)) return true;
+    read = parse_digits(s, i);
   } else if (e.type() == dom::element_type::INT64 && e.get_int64().get(i) == simdjson::SUCCESS) {
-    if (i >= 0) {
-      out = i;
-      return true;
-    }
+    read = i >= 0;
+  }
+  if (read && i > 0 && static_cast<double>(i) < ranges::kTimestampMax) {
+    out = i;
+    return true;
+  }
+  if (read) {
+    problem(at, "expected a timestamp in microseconds after 0 and before 1e17, found " + std::to_string(i));
+    return false;
   }
   problem(at, "expected a timestamp in microseconds (a string of digits or an integer), found " +
                   describe(e));
@@ -287,15 +293,16 @@ bool FileChecker::as_count(dom::element e, const Path& at, int& out) {
   std::string_view s;
   int64_t i = 0;
   if (e.type() == dom::element_type::STRING && e.get_string().get(s) == simdjson::SUCCESS) {
-    if (parse_digits(s, out)) return true;
+    if (parse_digits(s, out) && out <= ranges::kNumFramesMax) return true;
   } else if (e.type() == dom::element_type::INT64 && e.get_int64().get(i) == simdjson::SUCCESS) {
-    if (i >= 0 && i <= std::numeric_limits<int>::max()) {
+    if (i >= 0 && i <= ranges::kNumFramesMax) {
       out = static_cast<int>(i);
       return true;
     }
   }
   problem(at,
-          "expected a non-negative count (an integer or a string of digits), found " + describe(e));
+          "expected a count from 0 to " + std::to_string(ranges::kNumFramesMax) +
+              " (an integer or a string of digits), found " + describe(e));
   return false;
 }
 
@@ -354,6 +361,22 @@ bool FileChecker::get_number(dom::object obj, const Path& obj_path, std::string_
                              double& out) {
   dom::element e;
   return member(obj, obj_path, key, e) && as_number(e, obj_path.key(key), out);
+}
+
+bool FileChecker::get_number(dom::object obj, const Path& obj_path, std::string_view key, double& out,
+                             const Range& range) {
+  double v = 0;
+  if (!get_number(obj, obj_path, key, v)) return false;
+  if (!in_range(obj_path.key(key), v, range)) return false;
+  out = v;
+  return true;
+}
+
+bool FileChecker::in_range(const Path& at, double v, const Range& range) {
+  std::string why = range_problem(v, range);
+  if (why.empty()) return true;
+  problem(at, std::move(why));
+  return false;
 }
 
 bool FileChecker::get_int(dom::object obj, const Path& obj_path, std::string_view key, int& out) {

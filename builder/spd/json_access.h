@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "builder/spd/types.h"
+#include "builder/spd/validate.h"
 
 namespace covlm::spd::json {
 
@@ -71,9 +72,11 @@ class FileChecker {
   bool as_number(simdjson::dom::element e, const Path& at, double& out);
   // A JSON integer that fits an int; an integral float such as 1.0 is accepted too.
   bool as_int(simdjson::dom::element e, const Path& at, int& out);
-  // Microseconds: a string of decimal digits (the release's form) or a JSON integer.
+  // Microseconds: a string of decimal digits (the release's form) or a JSON integer, after 0 and
+  // before ranges::kTimestampMax.
   bool as_timestamp(simdjson::dom::element e, const Path& at, int64_t& out);
-  // A non-negative count given as a JSON integer or as a string of digits (num_frames).
+  // A non-negative count up to ranges::kNumFramesMax, given as a JSON integer or as a string of
+  // digits (num_frames).
   bool as_count(simdjson::dom::element e, const Path& at, int& out);
   // rows*cols numbers, row-major, given either flat ([a, b, ...]) or as `rows` arrays of `cols`
   // numbers ([[a, b], ...]); numpy's reshape in the reference readers accepts both.
@@ -85,6 +88,12 @@ class FileChecker {
                   std::string& out, bool required = true);
   bool get_number(simdjson::dom::object obj, const Path& obj_path, std::string_view key,
                   double& out);
+  // get_number() of a value that must also lie in `range` (validate.h); out of range is a
+  // problem and `out` keeps its default.
+  bool get_number(simdjson::dom::object obj, const Path& obj_path, std::string_view key,
+                  double& out, const Range& range);
+  // A problem at `at` unless v lies in `range`.
+  bool in_range(const Path& at, double v, const Range& range);
   bool get_int(simdjson::dom::object obj, const Path& obj_path, std::string_view key, int& out);
   bool get_timestamp(simdjson::dom::object obj, const Path& obj_path, std::string_view key,
                      int64_t& out);

@@ -7,6 +7,9 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cmath>
+#include <map>
+#include <stdexcept>
 #include <cerrno>
 #include <charconv>
 #include <cstring>
@@ -18,6 +21,7 @@
 #include <unordered_set>
 
 #include "builder/spd/json_access.h"
+#include "builder/spd/validate.h"
 
 namespace covlm::spd {
 namespace {
@@ -262,46 +266,70 @@ class JsonFileParser {
 // ---------------------------------------------------------------------------------------------
 // data_info.json records
 
+// What a string field holds, and so how it is checked beyond being a string.
+enum class StringKind : uint8_t {
+  Path,        // names a file under the side folder: must not escape it
+  FrameId,     // becomes part of file names and keys: 6 digits
+  SequenceId,  // 4 digits
+  Text,        // not used in a path or a key
+};
+
 template <class Frame>
 struct StringField {
   std::string_view key;
   std::string Frame::*member;
-  bool is_path;  // names a file under the side folder: must not escape it
+  StringKind kind;
   bool required;
 };
 
+// Records a problem when `s` (read from `key` of the object at `p`) does not have the shape of
+// `kind`; true when it does.
+bool check_string_kind(FileChecker& fc, const Path& p, std::string_view key, const std::string& s,
+                       StringKind kind) {
+  std::string why;
+  switch (kind) {
+    case StringKind::Path: why = unsafe_path_reason(s); break;
+    case StringKind::FrameId: why = frame_id_problem(s); break;
+    case StringKind::SequenceId: why = sequence_id_problem(s); break;
+    case StringKind::Text: break;
+  }
+  if (why.empty()) return true;
+  fc.problem(p.key(key), why);
+  return false;
+}
+
 constexpr StringField<VehicleFrame> kVehicleStrings[] = {
-    {"image_path", &VehicleFrame::image_path, true, true},
-    {"pointcloud_path", &VehicleFrame::pointcloud_path, true, true},
-    {"calib_camera_intrinsic_path", &VehicleFrame::calib_camera_intrinsic_path, true, true},
-    {"calib_lidar_to_camera_path", &VehicleFrame::calib_lidar_to_camera_path, true, true},
-    {"calib_lidar_to_novatel_path", &VehicleFrame::calib_lidar_to_novatel_path, true, true},
-    {"calib_novatel_to_world_path", &VehicleFrame::calib_novatel_to_world_path, true, true},
-    {"label_camera_std_path", &VehicleFrame::label_camera_std_path, true, true},
-    {"label_lidar_std_path", &VehicleFrame::label_lidar_std_path, true, true},
-    {"intersection_loc", &VehicleFrame::intersection_loc, false, true},
-    {"frame_id", &VehicleFrame::frame_id, false, true},
-    {"start_frame_id", &VehicleFrame::start_frame_id, false, true},
-    {"end_frame_id", &VehicleFrame::end_frame_id, false, true},
-    {"sequence_id", &VehicleFrame::sequence_id, false, true},
+    {"image_path", &VehicleFrame::image_path, StringKind::Path, true},
+    {"pointcloud_path", &VehicleFrame::pointcloud_path, StringKind::Path, true},
+    {"calib_camera_intrinsic_path", &VehicleFrame::calib_camera_intrinsic_path, StringKind::Path, true},
+    {"calib_lidar_to_camera_path", &VehicleFrame::calib_lidar_to_camera_path, StringKind::Path, true},
+    {"calib_lidar_to_novatel_path", &VehicleFrame::calib_lidar_to_novatel_path, StringKind::Path, true},
+    {"calib_novatel_to_world_path", &VehicleFrame::calib_novatel_to_world_path, StringKind::Path, true},
+    {"label_camera_std_path", &VehicleFrame::label_camera_std_path, StringKind::Path, true},
+    {"label_lidar_std_path", &VehicleFrame::label_lidar_std_path, StringKind::Path, true},
+    {"intersection_loc", &VehicleFrame::intersection_loc, StringKind::Text, true},
+    {"frame_id", &VehicleFrame::frame_id, StringKind::FrameId, true},
+    {"start_frame_id", &VehicleFrame::start_frame_id, StringKind::FrameId, true},
+    {"end_frame_id", &VehicleFrame::end_frame_id, StringKind::FrameId, true},
+    {"sequence_id", &VehicleFrame::sequence_id, StringKind::SequenceId, true},
 };
 
 // camera_ip/camera_id/lidar_id are known only from DAIR-V2X-C (format spec §2.2): optional.
 constexpr StringField<InfraFrame> kInfraStrings[] = {
-    {"image_path", &InfraFrame::image_path, true, true},
-    {"pointcloud_path", &InfraFrame::pointcloud_path, true, true},
-    {"calib_camera_intrinsic_path", &InfraFrame::calib_camera_intrinsic_path, true, true},
-    {"calib_virtuallidar_to_camera_path", &InfraFrame::calib_virtuallidar_to_camera_path, true,
+    {"image_path", &InfraFrame::image_path, StringKind::Path, true},
+    {"pointcloud_path", &InfraFrame::pointcloud_path, StringKind::Path, true},
+    {"calib_camera_intrinsic_path", &InfraFrame::calib_camera_intrinsic_path, StringKind::Path, true},
+    {"calib_virtuallidar_to_camera_path", &InfraFrame::calib_virtuallidar_to_camera_path, StringKind::Path,
      true},
-    {"calib_virtuallidar_to_world_path", &InfraFrame::calib_virtuallidar_to_world_path, true, true},
-    {"label_camera_std_path", &InfraFrame::label_camera_std_path, true, true},
-    {"label_lidar_std_path", &InfraFrame::label_lidar_std_path, true, true},
-    {"intersection_loc", &InfraFrame::intersection_loc, false, true},
-    {"camera_ip", &InfraFrame::camera_ip, false, false},
-    {"camera_id", &InfraFrame::camera_id, false, false},
-    {"lidar_id", &InfraFrame::lidar_id, false, false},
-    {"frame_id", &InfraFrame::frame_id, false, true},
-    {"sequence_id", &InfraFrame::sequence_id, false, true},
+    {"calib_virtuallidar_to_world_path", &InfraFrame::calib_virtuallidar_to_world_path, StringKind::Path, true},
+    {"label_camera_std_path", &InfraFrame::label_camera_std_path, StringKind::Path, true},
+    {"label_lidar_std_path", &InfraFrame::label_lidar_std_path, StringKind::Path, true},
+    {"intersection_loc", &InfraFrame::intersection_loc, StringKind::Text, true},
+    {"camera_ip", &InfraFrame::camera_ip, StringKind::Text, false},
+    {"camera_id", &InfraFrame::camera_id, StringKind::Text, false},
+    {"lidar_id", &InfraFrame::lidar_id, StringKind::Text, false},
+    {"frame_id", &InfraFrame::frame_id, StringKind::FrameId, true},
+    {"sequence_id", &InfraFrame::sequence_id, StringKind::SequenceId, true},
 };
 
 template <class Frame, size_t N>
@@ -309,8 +337,7 @@ void read_strings(FileChecker& fc, dom::object o, const Path& p,
                   const StringField<Frame> (&fields)[N], Frame& f) {
   for (const auto& sf : fields) {
     std::string& s = f.*sf.member;
-    if (!fc.get_string(o, p, sf.key, s, sf.required) || !sf.is_path) continue;
-    if (std::string why = unsafe_path_reason(s); !why.empty()) fc.problem(p.key(sf.key), why);
+    if (fc.get_string(o, p, sf.key, s, sf.required)) check_string_kind(fc, p, sf.key, s, sf.kind);
   }
 }
 
@@ -320,6 +347,14 @@ void read_vehicle_record(FileChecker& fc, dom::object o, const Path& p, VehicleF
   fc.get_timestamp(o, p, "pointcloud_timestamp", f.pointcloud_timestamp);
   dom::element e;
   if (fc.member(o, p, "num_frames", e)) fc.as_count(e, p.key("num_frames"), f.num_frames);
+}
+
+// A range of frame ids inside the sequence (start_frame_id ... end_frame_id); both read.
+void read_frame_range(FileChecker& fc, dom::object o, const Path& p, FrameRange& r) {
+  if (fc.get_string(o, p, "start_frame_id", r.start_frame_id))
+    check_string_kind(fc, p, "start_frame_id", r.start_frame_id, StringKind::FrameId);
+  if (fc.get_string(o, p, "end_frame_id", r.end_frame_id))
+    check_string_kind(fc, p, "end_frame_id", r.end_frame_id, StringKind::FrameId);
 }
 
 void read_infra_record(FileChecker& fc, dom::object o, const Path& p, InfraFrame& f) {
@@ -338,18 +373,21 @@ void read_infra_record(FileChecker& fc, dom::object o, const Path& p, InfraFrame
       dom::object so;
       if (!fc.as_object(s, ip, so)) continue;
       FrameRange r;
-      fc.get_string(so, ip, "start_frame_id", r.start_frame_id);
-      fc.get_string(so, ip, "end_frame_id", r.end_frame_id);
+      read_frame_range(fc, so, ip, r);
       f.valid_frames_splits.push_back(std::move(r));
     }
   }
 }
 
 void read_coop_record(FileChecker& fc, dom::object o, const Path& p, CoopPair& c) {
-  fc.get_string(o, p, "vehicle_frame", c.vehicle_frame);
-  fc.get_string(o, p, "infrastructure_frame", c.infrastructure_frame);
-  fc.get_string(o, p, "vehicle_sequence", c.vehicle_sequence);
-  fc.get_string(o, p, "infrastructure_sequence", c.infrastructure_sequence);
+  const std::pair<std::string_view, std::string*> frames[] = {{"vehicle_frame", &c.vehicle_frame},
+                                                              {"infrastructure_frame", &c.infrastructure_frame}};
+  for (const auto& [key, out] : frames)
+    if (fc.get_string(o, p, key, *out)) check_string_kind(fc, p, key, *out, StringKind::FrameId);
+  const std::pair<std::string_view, std::string*> seqs[] = {{"vehicle_sequence", &c.vehicle_sequence},
+                                                            {"infrastructure_sequence", &c.infrastructure_sequence}};
+  for (const auto& [key, out] : seqs)
+    if (fc.get_string(o, p, key, *out)) check_string_kind(fc, p, key, *out, StringKind::SequenceId);
   const Path op = p.key("system_error_offset");
   dom::element e;
   if (!fc.member(o, p, "system_error_offset", e)) return;
@@ -365,8 +403,8 @@ void read_coop_record(FileChecker& fc, dom::object o, const Path& p, CoopPair& c
     fc.problem(op, "expected an object {delta_x, delta_y} (or \"\"), found " + json::describe(e));
     return;
   }
-  fc.get_number(oo, op, "delta_x", c.system_error_offset.delta_x);
-  fc.get_number(oo, op, "delta_y", c.system_error_offset.delta_y);
+  fc.get_number(oo, op, "delta_x", c.system_error_offset.delta_x, ranges::kOffset);
+  fc.get_number(oo, op, "delta_y", c.system_error_offset.delta_y, ranges::kOffset);
 }
 
 // Parses one data_info.json: a JSON array of flat objects. Records that are not objects are
@@ -390,7 +428,9 @@ void read_data_info(JsonFileParser& jp, FileChecker& fc, std::vector<Record>& re
     dom::object o;
     if (fc.as_object(e, p, o)) {
       records.emplace_back();
+      const size_t before = fc.problem_count();
       read_record(fc, o, p, records.back());
+      records.back().has_problems = fc.problem_count() != before;
       json_index.push_back(i);
     }
     ++i;
@@ -398,30 +438,79 @@ void read_data_info(JsonFileParser& jp, FileChecker& fc, std::vector<Record>& re
 }
 
 // Indexes frames by id; a repeated id is a problem and only the first is indexed.
+// A frame whose id is malformed is not indexed (its id was reported): nothing may find it.
 template <class Frame>
-void index_frames(FileChecker& fc, const std::vector<Frame>& frames,
-                  const std::vector<size_t>& json_index,
+void index_frames(FileChecker& fc, std::vector<Frame>& frames, const std::vector<size_t>& json_index,
                   std::unordered_map<std::string, size_t>& index) {
   index.reserve(frames.size());
   const Path rp;
   for (size_t k = 0; k < frames.size(); ++k) {
     const std::string& id = frames[k].frame_id;
-    if (id.empty()) continue;
+    if (!frame_id_problem(id).empty()) continue;
     const auto [it, inserted] = index.emplace(id, k);
-    if (!inserted)
+    if (!inserted) {
       fc.problem(rp.index(json_index[k]).key("frame_id"),
                  "duplicate frame id " + in_quotes(id) + " (first at [" +
                      std::to_string(json_index[it->second]) + "])");
+      frames[k].has_problems = frames[it->second].has_problems = true;
+    }
   }
 }
+
+// Per sequence, in frame id order (6 digits each, so text order is numeric order), both
+// timestamps must strictly increase: speeds divide by their differences, and key-frame
+// selection and the planning horizon look frames up by time. The later frame of a bad step is
+// reported and marked.
+template <class Frame>
+void check_timestamps(FileChecker& fc, std::vector<Frame>& frames, const std::vector<size_t>& json_index) {
+  const Path rp;
+  std::map<std::string, std::vector<size_t>> by_sequence;
+  for (size_t k = 0; k < frames.size(); ++k)
+    if (frame_id_problem(frames[k].frame_id).empty() && sequence_id_problem(frames[k].sequence_id).empty())
+      by_sequence[frames[k].sequence_id].push_back(k);
+  for (auto& [seq, ks] : by_sequence) {
+    std::sort(ks.begin(), ks.end(), [&](size_t a, size_t b) {
+      return frames[a].frame_id != frames[b].frame_id ? frames[a].frame_id < frames[b].frame_id : a < b;
+    });
+    for (size_t i = 1; i < ks.size(); ++i) {
+      const Frame& prev = frames[ks[i - 1]];
+      Frame& cur = frames[ks[i]];
+      if (prev.frame_id == cur.frame_id) continue;  // a duplicate, reported already
+      const std::pair<const char*, int64_t Frame::*> fields[] = {
+          {"pointcloud_timestamp", &Frame::pointcloud_timestamp}, {"image_timestamp", &Frame::image_timestamp}};
+      for (const auto& [key, member] : fields) {
+        if (prev.*member <= 0 || cur.*member <= 0) continue;  // unread: reported already
+        if (cur.*member > prev.*member) continue;
+        fc.problem(rp.index(json_index[ks[i]]).key(key),
+                   std::string(key) + " " + std::to_string(cur.*member) + " of frame " + in_quotes(cur.frame_id) +
+                       " is not after " + std::to_string(prev.*member) + " of frame " + in_quotes(prev.frame_id) +
+                       " in sequence " + in_quotes(seq) + " (timestamps must strictly increase with the frame id)");
+        cur.has_problems = true;
+      }
+    }
+  }
+}
+
+// Sets `flag` when the checker recorded a problem since `before` (at the end of the scope),
+// not counting the `exempt` ones.
+struct MarkOnProblem {
+  FileChecker& fc;
+  size_t before;
+  bool& flag;
+  size_t exempt = 0;
+  ~MarkOnProblem() {
+    if (fc.problem_count() - before > exempt) flag = true;
+  }
+};
 
 void check_coop_pairs(FileChecker& fc, Dataset& ds, const std::vector<size_t>& json_index) {
   const Path rp;
   ds.coop_index.reserve(ds.coop.size());
   for (size_t k = 0; k < ds.coop.size(); ++k) {
-    const CoopPair& c = ds.coop[k];
+    CoopPair& c = ds.coop[k];
     const Path p = rp.index(json_index[k]);
-    if (!c.vehicle_frame.empty()) {
+    MarkOnProblem mark{fc, fc.problem_count(), c.has_problems};
+    if (frame_id_problem(c.vehicle_frame).empty()) {
       const auto [it, inserted] = ds.coop_index.emplace(c.vehicle_frame, k);
       if (!inserted)
         fc.problem(p.key("vehicle_frame"), "duplicate vehicle_frame " + in_quotes(c.vehicle_frame) +
@@ -430,16 +519,21 @@ void check_coop_pairs(FileChecker& fc, Dataset& ds, const std::vector<size_t>& j
       if (std::string why = unsafe_path_reason("label/" + c.vehicle_frame + ".json"); !why.empty())
         fc.problem(p.key("vehicle_frame"), "cannot name a cooperative label file: " + why);
     }
-    const VehicleFrame* vf = c.vehicle_frame.empty() ? nullptr : ds.find_vehicle(c.vehicle_frame);
-    const InfraFrame* inf =
-        c.infrastructure_frame.empty() ? nullptr : ds.find_infra(c.infrastructure_frame);
-    if (!c.vehicle_frame.empty() && vf == nullptr)
+    const bool vehicle_ok = frame_id_problem(c.vehicle_frame).empty();
+    const bool infra_ok = frame_id_problem(c.infrastructure_frame).empty();
+    const VehicleFrame* vf = vehicle_ok ? ds.find_vehicle(c.vehicle_frame) : nullptr;
+    const InfraFrame* inf = infra_ok ? ds.find_infra(c.infrastructure_frame) : nullptr;
+    if (vehicle_ok && vf == nullptr)
       fc.problem(p.key("vehicle_frame"), "names vehicle frame " + in_quotes(c.vehicle_frame) +
                                              ", which vehicle-side/data_info.json does not list");
-    if (!c.infrastructure_frame.empty() && inf == nullptr)
+    if (infra_ok && inf == nullptr) {
       fc.problem(p.key("infrastructure_frame"),
                  "names infrastructure frame " + in_quotes(c.infrastructure_frame) +
                      ", which infrastructure-side/data_info.json does not list");
+      // The pair itself stays usable: the build treats its roadside view as absent
+      // (roadside_present false), which makes nothing up.
+      ++mark.exempt;
+    }
     if (!c.vehicle_sequence.empty() && !c.infrastructure_sequence.empty() &&
         c.vehicle_sequence != c.infrastructure_sequence)
       fc.problem(p.key("infrastructure_sequence"), "expected the vehicle_sequence " +
@@ -470,19 +564,24 @@ void check_coop_pairs(FileChecker& fc, Dataset& ds, const std::vector<size_t>& j
 // projection is stored anyway so downstream code always holds a proper rotation.
 void accept_rotation(FileChecker& fc, const Path& at, const Eigen::Matrix3d& R, double tolerance,
                      Eigen::Matrix3d& out) {
+  if (!R.allFinite()) return;  // as_matrix() reported the entry
   const double err = geom::orthonormality_error(R);
   const double det = R.determinant();
-  if (err > tolerance) {
+  // `!(err <= tolerance)`: an error that overflowed to NaN is a problem too.
+  if (!(err <= tolerance)) {
     fc.problem(at, "not orthonormal: max |R^T R - I| = " + format_double(err) +
                        " exceeds the tolerance " + format_double(tolerance) +
                        (det < 0 ? " (and determinant " + format_double(det) + ")" : ""));
   } else if (det < 0) {
     fc.problem(at, "a reflection, not a rotation: determinant " + format_double(det));
   }
-  out = geom::nearest_rotation(R);
+  const Eigen::Matrix3d P = geom::nearest_rotation(R);
+  if (P.allFinite()) out = P;
 }
 
-void read_rigid(FileChecker& fc, dom::object o, const Path& p, double tolerance, geom::Rigid3& T) {
+// `translation_range`: the sane range of each translation entry (validate.h).
+void read_rigid(FileChecker& fc, dom::object o, const Path& p, double tolerance, const Range& translation_range,
+                geom::Rigid3& T) {
   dom::element e;
   std::array<double, 9> r{};
   const Path rp = p.key("rotation");
@@ -492,14 +591,19 @@ void read_rigid(FileChecker& fc, dom::object o, const Path& p, double tolerance,
     accept_rotation(fc, rp, R, tolerance, T.R);
   }
   std::array<double, 3> t{};
-  if (fc.member(o, p, "translation", e) && fc.as_matrix(e, p.key("translation"), 3, 1, t))
-    T.t = Eigen::Vector3d(t[0], t[1], t[2]);
+  const Path tp = p.key("translation");
+  if (fc.member(o, p, "translation", e) && fc.as_matrix(e, tp, 3, 1, t)) {
+    bool ok = true;
+    for (size_t i = 0; i < 3; ++i) ok = fc.in_range(tp.index(i), t[i], translation_range) && ok;
+    if (ok) T.t = Eigen::Vector3d(t[0], t[1], t[2]);
+  }
 }
 
-void read_rigid_file(FileChecker& fc, dom::element root, double tolerance, geom::Rigid3& T) {
+void read_rigid_file(FileChecker& fc, dom::element root, double tolerance, const Range& translation_range,
+                     geom::Rigid3& T) {
   const Path rp;
   dom::object o;
-  if (fc.as_object(root, rp, o)) read_rigid(fc, o, rp, tolerance, T);
+  if (fc.as_object(root, rp, o)) read_rigid(fc, o, rp, tolerance, translation_range, T);
 }
 
 // lidar_to_novatel is wrapped in "transform" in the release; several DAIR tools also accept
@@ -510,12 +614,12 @@ void read_lidar_to_novatel(FileChecker& fc, dom::element root, double tolerance,
   if (!fc.as_object(root, rp, o)) return;
   dom::element e;
   if (!fc.member(o, rp, "transform", e, false)) {
-    read_rigid(fc, o, rp, tolerance, T);
+    read_rigid(fc, o, rp, tolerance, ranges::kSensorTranslation, T);
     return;
   }
   const Path tp = rp.key("transform");
   dom::object to;
-  if (fc.as_object(e, tp, to)) read_rigid(fc, to, tp, tolerance, T);
+  if (fc.as_object(e, tp, to)) read_rigid(fc, to, tp, tolerance, ranges::kSensorTranslation, T);
 }
 
 // cam_K (9 values) or a 3x4 P whose left 3x3 is K; UniV2X tries P first, as we do.
@@ -538,6 +642,15 @@ void read_intrinsics(FileChecker& fc, dom::element root, Intrinsics& k) {
   } else {
     fc.problem(rp.key("cam_K"), "required key missing (and no 3x4 P either)");
   }
+  const Path kp = rp.key(k.from_P ? "P" : "cam_K");
+  const int row = k.from_P ? 4 : 3;  // entries per row as stored
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 3; ++c)
+      if (!fc.in_range(kp.index(static_cast<size_t>(row * r + c)), k.K(r, c), ranges::kIntrinsic)) k.K(r, c) = 0;
+  for (int i = 0; i < 2; ++i)
+    if (!(k.K(i, i) > 0))
+      fc.problem(kp.index(static_cast<size_t>((row + 1) * i)),
+                 "expected a positive focal length, found " + format_double(k.K(i, i)));
   if (fc.member(o, rp, "cam_D", e, false)) {
     const Path dp = rp.key("cam_D");
     dom::array a;
@@ -545,24 +658,30 @@ void read_intrinsics(FileChecker& fc, dom::element root, Intrinsics& k) {
       k.D.assign(a.size(), 0.0);
       size_t i = 0;
       for (dom::element v : a) {
-        fc.as_number(v, dp.index(i), k.D[i]);
+        if (fc.as_number(v, dp.index(i), k.D[i]) && !fc.in_range(dp.index(i), k.D[i], ranges::kDistortion))
+          k.D[i] = 0;
         ++i;
       }
     }
   }
 }
 
-void read_numbers_of(FileChecker& fc, dom::object o, const Path& p, std::string_view key,
+void read_numbers_of(FileChecker& fc, dom::object o, const Path& p, std::string_view key, const Range& range,
                      std::initializer_list<std::pair<std::string_view, double*>> fields) {
   dom::element e;
   dom::object inner;
   const Path ip = p.key(key);
   if (!fc.member(o, p, key, e) || !fc.as_object(e, ip, inner)) return;
-  for (const auto& [name, out] : fields) fc.get_number(inner, ip, name, *out);
+  for (const auto& [name, out] : fields) fc.get_number(inner, ip, name, *out, range);
+}
+
+void check_state(FileChecker& fc, const Path& p, std::string_view key, int v) {
+  fc.in_range(p.key(key), v, ranges::kState);
 }
 
 void read_label_fields(FileChecker& fc, dom::object o, const Path& p, Label& l) {
-  fc.get_string(o, p, "token", l.token);
+  if (fc.get_string(o, p, "token", l.token))
+    if (std::string why = token_problem(l.token); !why.empty()) fc.problem(p.key("token"), why);
   std::string type;
   if (fc.get_string(o, p, "type", type)) {
     if (auto c = parse_class(type)) {
@@ -576,19 +695,23 @@ void read_label_fields(FileChecker& fc, dom::object o, const Path& p, Label& l) 
   }
   // The release has no tracking for TrafficCone (format spec §3.1); what its track_id holds is
   // unconfirmed, so only cones may leave it out.
-  fc.get_string(o, p, "track_id", l.track_id, l.type != ObjectClass::TrafficCone);
-  fc.get_int(o, p, "truncated_state", l.truncated_state);
-  fc.get_int(o, p, "occluded_state", l.occluded_state);
-  fc.get_number(o, p, "alpha", l.alpha);
-  read_numbers_of(fc, o, p, "2d_box",
+  // Track ids key the tracks of a sequence: digits ("-1" only for a cone, whose value is
+  // unconfirmed).
+  const bool cone = l.type == ObjectClass::TrafficCone;
+  if (fc.get_string(o, p, "track_id", l.track_id, !cone))
+    if (std::string why = track_id_problem(l.track_id, cone); !why.empty()) fc.problem(p.key("track_id"), why);
+  if (fc.get_int(o, p, "truncated_state", l.truncated_state)) check_state(fc, p, "truncated_state", l.truncated_state);
+  if (fc.get_int(o, p, "occluded_state", l.occluded_state)) check_state(fc, p, "occluded_state", l.occluded_state);
+  fc.get_number(o, p, "alpha", l.alpha, ranges::kAngle);
+  read_numbers_of(fc, o, p, "2d_box", ranges::kPixel,
                   {{"xmin", &l.box2d.xmin},
                    {"ymin", &l.box2d.ymin},
                    {"xmax", &l.box2d.xmax},
                    {"ymax", &l.box2d.ymax}});
-  read_numbers_of(fc, o, p, "3d_dimensions", {{"h", &l.h}, {"w", &l.w}, {"l", &l.l}});
-  read_numbers_of(fc, o, p, "3d_location",
+  read_numbers_of(fc, o, p, "3d_dimensions", ranges::kLabelDimension, {{"h", &l.h}, {"w", &l.w}, {"l", &l.l}});
+  read_numbers_of(fc, o, p, "3d_location", ranges::kLabelLocation,
                   {{"x", &l.center.x()}, {"y", &l.center.y()}, {"z", &l.center.z()}});
-  fc.get_number(o, p, "rotation", l.yaw);
+  fc.get_number(o, p, "rotation", l.yaw, ranges::kAngle);
 }
 
 void read_label_fields(FileChecker& fc, dom::object o, const Path& p, CoopLabel& l) {
@@ -605,10 +728,14 @@ void read_label_fields(FileChecker& fc, dom::object o, const Path& p, CoopLabel&
   fc.get_timestamp(o, p, "inf_pointcloud_timestamp", l.inf_pointcloud_timestamp);
   fc.get_string(o, p, "veh_frame_id", l.veh_frame_id);
   fc.get_string(o, p, "inf_frame_id", l.inf_frame_id);
-  fc.get_string(o, p, "veh_track_id", l.veh_track_id);
-  fc.get_string(o, p, "inf_track_id", l.inf_track_id);
-  fc.get_string(o, p, "veh_token", l.veh_token);
-  fc.get_string(o, p, "inf_token", l.inf_token);
+  for (const auto& [key, out] : {std::pair<std::string_view, std::string*>{"veh_track_id", &l.veh_track_id},
+                                 {"inf_track_id", &l.inf_track_id}})
+    if (fc.get_string(o, p, key, *out))
+      if (std::string why = track_id_problem(*out, true); !why.empty()) fc.problem(p.key(key), why);
+  for (const auto& [key, out] : {std::pair<std::string_view, std::string*>{"veh_token", &l.veh_token},
+                                 {"inf_token", &l.inf_token}})
+    if (fc.get_string(o, p, key, *out))
+      if (std::string why = token_problem(*out); !why.empty()) fc.problem(p.key(key), why);
 }
 
 // A label file is an array of boxes. A box with any problem is left out (a box with a guessed
@@ -661,14 +788,18 @@ struct FrameLoader {
               [&](FileChecker& fc, dom::element d) { read_intrinsics(fc, d, c.intrinsics); });
     with_file(
         kVehicleSide, f.calib_lidar_to_camera_path, out,
-        [&](FileChecker& fc, dom::element d) { read_rigid_file(fc, d, tol, c.lidar_to_camera); });
+        [&](FileChecker& fc, dom::element d) {
+          read_rigid_file(fc, d, tol, ranges::kSensorTranslation, c.lidar_to_camera);
+        });
     with_file(kVehicleSide, f.calib_lidar_to_novatel_path, out,
               [&](FileChecker& fc, dom::element d) {
                 read_lidar_to_novatel(fc, d, tol, c.lidar_to_novatel);
               });
     with_file(
         kVehicleSide, f.calib_novatel_to_world_path, out,
-        [&](FileChecker& fc, dom::element d) { read_rigid_file(fc, d, tol, c.novatel_to_world); });
+        [&](FileChecker& fc, dom::element d) {
+          read_rigid_file(fc, d, tol, ranges::kWorldTranslation, c.novatel_to_world);
+        });
     if (options.load_labels) {
       with_file(kVehicleSide, f.label_lidar_std_path, out,
                 [&](FileChecker& fc, dom::element d) { read_label_file(fc, d, f.labels_lidar); });
@@ -686,11 +817,11 @@ struct FrameLoader {
               [&](FileChecker& fc, dom::element d) { read_intrinsics(fc, d, c.intrinsics); });
     with_file(kInfraSide, f.calib_virtuallidar_to_camera_path, out,
               [&](FileChecker& fc, dom::element d) {
-                read_rigid_file(fc, d, tol, c.virtuallidar_to_camera);
+                read_rigid_file(fc, d, tol, ranges::kSensorTranslation, c.virtuallidar_to_camera);
               });
     with_file(kInfraSide, f.calib_virtuallidar_to_world_path, out,
               [&](FileChecker& fc, dom::element d) {
-                read_rigid_file(fc, d, tol, c.virtuallidar_to_world);
+                read_rigid_file(fc, d, tol, ranges::kWorldTranslation, c.virtuallidar_to_world);
               });
     if (options.load_labels) {
       with_file(kInfraSide, f.label_lidar_std_path, out, [&](FileChecker& fc, dom::element d) {
@@ -704,7 +835,9 @@ struct FrameLoader {
   }
 
   void load(CoopPair& p, std::vector<Problem>& out) {
-    if (!options.load_labels || p.vehicle_frame.empty()) return;
+    // A malformed vehicle frame id was reported and names no file ("0/../x" would otherwise
+    // open cooperative/x.json).
+    if (!options.load_labels || !frame_id_problem(p.vehicle_frame).empty()) return;
     with_file(kCoopSide, "label/" + p.vehicle_frame + ".json", out,
               [&](FileChecker& fc, dom::element d) { read_label_file(fc, d, p.labels); });
   }
@@ -766,6 +899,10 @@ void append(std::vector<Problem>& to, std::vector<Problem>&& from) {
 }  // namespace
 
 Dataset read_dataset(const fs::path& root, const ReadOptions& options) {
+  // An option, not input: a NaN tolerance would silently turn the orthonormality check off.
+  if (!(options.rotation_tolerance >= 0) || !std::isfinite(options.rotation_tolerance))
+    throw std::invalid_argument("rotation tolerance must be a finite number >= 0, found " +
+                                format_double(options.rotation_tolerance));
   Dataset ds;
   ds.root = root.string();
   const std::string root_str = ds.root.empty() ? std::string(".") : ds.root;
@@ -778,10 +915,12 @@ Dataset read_dataset(const fs::path& root, const ReadOptions& options) {
     FileChecker vfc(join(kVehicleSide, "data_info.json"), info_problems);
     read_data_info(jp, vfc, ds.vehicle, veh_json, read_vehicle_record);
     index_frames(vfc, ds.vehicle, veh_json, ds.vehicle_index);
+    check_timestamps(vfc, ds.vehicle, veh_json);
 
     FileChecker ifc(join(kInfraSide, "data_info.json"), info_problems);
     read_data_info(jp, ifc, ds.infra, inf_json, read_infra_record);
     index_frames(ifc, ds.infra, inf_json, ds.infra_index);
+    check_timestamps(ifc, ds.infra, inf_json);
 
     FileChecker cfc(join(kCoopSide, "data_info.json"), info_problems);
     read_data_info(jp, cfc, ds.coop, coop_json, read_coop_record);
@@ -807,6 +946,15 @@ Dataset read_dataset(const fs::path& root, const ReadOptions& options) {
     };
   });
 
+  for (size_t t = 0; t < task_problems.size(); ++t) {
+    if (task_problems[t].empty()) continue;
+    if (t < nv)
+      ds.vehicle[t].has_problems = true;
+    else if (t < nv + ni)
+      ds.infra[t - nv].has_problems = true;
+    else
+      ds.coop[t - nv - ni].has_problems = true;
+  }
   ds.problems = std::move(info_problems);
   for (auto& tp : task_problems) append(ds.problems, std::move(tp));
   ds.maps = list_maps(root, ds.problems);

@@ -90,6 +90,9 @@ struct VehicleFrame {
   // Filled by the reader (not part of data_info.json): whether image_path and pointcloud_path
   // exist. Trees may carry images at key frames only, so absence is not a problem.
   bool image_present = false, pointcloud_present = false;
+  // Filled by the reader: some problem concerns this frame (its record, one of its files, its
+  // id, its timestamps). A build that allows problems leaves such frames out.
+  bool has_problems = false;
 };
 
 struct FrameRange {
@@ -111,6 +114,7 @@ struct InfraFrame {
   std::vector<Label> labels_virtuallidar, labels_camera;
   // Filled by the reader, as for VehicleFrame.
   bool image_present = false, pointcloud_present = false;
+  bool has_problems = false;
 };
 
 struct SystemErrorOffset {
@@ -122,6 +126,7 @@ struct CoopPair {
   std::string vehicle_sequence, infrastructure_sequence;
   SystemErrorOffset system_error_offset;
   std::vector<CoopLabel> labels;  // cooperative/label/{vehicle_frame}.json
+  bool has_problems = false;      // as for VehicleFrame (the record, the label file, references)
 };
 
 // A problem found while reading: which file, which field, what was expected.

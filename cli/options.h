@@ -1,0 +1,40 @@
+// Validators for numeric command-line options. CLI::Range and CLI::NonNegativeNumber compare with
+// < and >, so "nan" passes both (a NaN rotation tolerance turned the orthonormality check off);
+// these also require a finite value.
+#pragma once
+
+#include <CLI/CLI.hpp>
+
+#include <cmath>
+#include <cstdlib>
+#include <string>
+
+namespace covlm::cli {
+
+// The number written in full, finite, in [lo, hi]. Works for integer options too (CLI11 then
+// rejects a fraction when converting).
+inline CLI::Validator Finite(double lo, double hi) {
+  auto show = [](double v) {
+    std::string s = std::to_string(v);
+    s.erase(s.find_last_not_of('0') + 1);
+    if (!s.empty() && s.back() == '.') s.pop_back();
+    return s;
+  };
+  const std::string range = "[" + show(lo) + ", " + show(hi) + "]";
+  return CLI::Validator(
+      [lo, hi, range](std::string& text) -> std::string {
+        char* end = nullptr;
+        const double v = std::strtod(text.c_str(), &end);
+        if (text.empty() || end != text.c_str() + text.size())
+          return "expected a number in " + range + ", found '" + text + "'";
+        if (!std::isfinite(v) || v < lo || v > hi)
+          return "expected a finite number in " + range + ", found '" + text + "'";
+        return {};
+      },
+      "NUMBER in " + range);
+}
+
+// Worker threads: 0 (one per core) up to 1024.
+inline CLI::Validator Threads() { return Finite(0, 1024); }
+
+}  // namespace covlm::cli

@@ -78,7 +78,7 @@ covlm_module(geometry GLOBS builder/geometry/*.cpp builder/geometry/*.h LINKS ut
 covlm_module(spd GLOBS builder/spd/*.cpp builder/spd/*.h LINKS geometry util
     EXTERNAL simdjson::simdjson)
 # The rules file, the sequence split and the key-frame rule: the parameters every layer reads.
-covlm_module(rules GLOBS builder/rules.* builder/split.* builder/keyframes.* LINKS util)
+covlm_module(rules GLOBS builder/rules.* builder/split.* builder/keyframes.* LINKS spd util)
 covlm_module(synth GLOBS builder/synth/*.cpp builder/synth/*.h LINKS spd geometry rules util
     EXTERNAL ${OpenCV_LIBS})
 covlm_module(layers GLOBS builder/layers/*.cpp builder/layers/*.h LINKS spd geometry rules util)

@@ -8,6 +8,7 @@
 #include <set>
 
 #include "builder/build.h"
+#include "builder/layers/categories.h"
 #include "builder/spd/reader.h"
 #include "builder/synth/truth.h"
 #include "db/stats.h"
@@ -369,6 +370,20 @@ TEST(BuildTruth, StatsAndL1FilesHaveThePublicFieldNames) {
   for (const char* k : {"object_index", "track_id", "motion_state_refined", "heading_refined", "smoothed_speed_mps",
                         "yaw_change_deg", "track_frames_in_window", "window_extent_sec"})
     EXPECT_TRUE(r.contains(k)) << k;
+  // Every object's category is the public loader's word for its SPD class (rules-v2), the
+  // classes that lower-casing would get wrong included; the statistics use the same words.
+  std::set<std::string> raw;
+  for (const auto& e : fs::directory_iterator(out / "l1_perception")) {
+    const auto file = nlohmann::json::parse(std::ifstream(e.path()));
+    for (const auto& obj : file["objects"]) {
+      const std::string c = obj["category"], spd_class = obj["category_raw"];
+      raw.insert(spd_class);
+      EXPECT_TRUE(parse_category(c)) << c;
+      EXPECT_EQ(c, category_name(public_category(spd_class))) << spd_class;
+    }
+  }
+  for (const char* cls : {"TrafficCone", "Tricyclist", "Barrowlist"}) EXPECT_TRUE(raw.count(cls)) << cls;
+  for (const auto& [cls, n] : st["objects"]["by_class_and_source"].items()) EXPECT_TRUE(parse_category(cls)) << cls;
   // Exporting again gives the same bytes.
   const fs::path out2 = testing::temp_dir("l1-again");
   exports::write_l1_files(wdb, out2);

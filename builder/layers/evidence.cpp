@@ -6,6 +6,7 @@
 #include <numbers>
 #include <tuple>
 
+#include "builder/layers/categories.h"
 #include "builder/spd/transforms.h"
 
 namespace covlm {
@@ -14,12 +15,6 @@ namespace {
 constexpr double kRadToDeg = 180.0 / std::numbers::pi;
 
 bool valid_track_id(const std::string& id) { return !id.empty() && id != "-1"; }
-
-std::string lower(std::string_view s) {
-  std::string out(s);
-  for (auto& c : out) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  return out;
-}
 
 // Greedy one-to-one assignment of side labels to cooperative boxes by ascending distance.
 void assign_side(const std::vector<Eigen::Vector2d>& coop, const std::vector<Eigen::Vector2d>& side,
@@ -207,7 +202,7 @@ std::vector<ObjectRecord> build_frame_evidence(const spd::Dataset& ds, const spd
     o.coop_token = l.token;
     o.track_id = l.track_id;
     o.category_raw = std::string(spd::class_name(l.type));
-    o.category = lower(o.category_raw);
+    o.category = std::string(category_name(public_category(l.type)));
     o.source = m.view;
     o.ego_match_m = m.ego_m;
     o.infra_match_m = m.infra_m;

@@ -44,8 +44,8 @@ struct ObjectRecord {
   int object_index = 0;       // index into the frame's cooperative label array
   std::string coop_token;
   std::string track_id;       // cooperative track id
-  std::string category;       // lower-cased SPD class
-  std::string category_raw;   // as in the label file
+  std::string category;       // the public vocabulary (builder/layers/categories.h)
+  std::string category_raw;   // the SPD class, as in the label file
   SourceView source = SourceView::Unmatched;
   std::string ego_label_token;    // matched ego-side label, empty if none
   std::string infra_label_token;  // matched roadside label, empty if none

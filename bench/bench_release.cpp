@@ -68,7 +68,7 @@ int main(int argc, char** argv) {
       ++answers;
     }
   cdqa.close();
-  const auto index = read_jsonl(o.out / "index.jsonl");
+  const auto index = read_jsonl(covlm::eval::cp_references_in(o.out));
   std::ofstream cp(out / "cp_pred.jsonl");
   size_t cp_rows = 0;
   for (const auto& row : index) {
@@ -90,7 +90,7 @@ int main(int argc, char** argv) {
   const auto cr = covlm::eval::evaluate_cdqa_files(o.out / covlm::eval::kCdqaReferencesPath, out / "cdqa_pred.jsonl");
   const double cdqa_s = since(t);
   t = Clock::now();
-  const auto pr = covlm::eval::evaluate_cp_files(o.out / covlm::eval::kCpIndexPath, out / "cp_pred.jsonl");
+  const auto pr = covlm::eval::evaluate_cp_files(covlm::eval::cp_references_in(o.out), out / "cp_pred.jsonl");
   const double cp_s = since(t);
   std::printf("eval  cdqa  answers=%zu  seconds=%.3f\n", answers, cdqa_s);
   std::printf("eval  cp  predictions=%zu  seconds=%.3f\n", cp_rows, cp_s);

@@ -27,8 +27,8 @@ void write_or_print(const std::string& out, const std::string& text) {
   std::filesystem::rename(tmp, out);
 }
 
-template <typename Report, typename Opts, typename Eval, typename Md>
-int run_eval(int argc, char** argv, const char* name, const char* summary, std::string_view refs_rel, Eval eval, Md md) {
+template <typename Report, typename Opts, typename Refs, typename Eval, typename Md>
+int run_eval(int argc, char** argv, const char* name, const char* summary, Refs refs_in, Eval eval, Md md) {
   CLI::App app{summary, std::string("covlm eval ") + name};
   std::string release, pred, out, format = "md";
   Opts o;
@@ -39,7 +39,7 @@ int run_eval(int argc, char** argv, const char* name, const char* summary, std::
   app.add_option("--out", out, "write the report here (default: stdout)");
   CLI11_PARSE(app, argc, argv);
   try {
-    const Report r = eval(std::filesystem::path(release) / refs_rel, pred, o);
+    const Report r = eval(refs_in(std::filesystem::path(release)), pred, o);
     write_or_print(out, format == "json" ? eval::to_json(r).dump(2) + "\n" : md(r));
   } catch (const eval::InputError& e) {
     std::fprintf(stderr, "covlm eval %s: %zu problem(s) in the input:\n", name, e.problems.size());
@@ -58,14 +58,14 @@ int RunEval(int argc, char** argv) {
     return run_eval<eval::CdqaReport, eval::CdqaOptions>(
         argc - 1, argv + 1, "cdqa",
         "CDQA accuracy per task and condition over the eligible items; Overall, Best absent, Delta, task groups.",
-        eval::kCdqaReferencesPath,
+        [](const std::filesystem::path& rel) { return rel / eval::kCdqaReferencesPath; },
         [](const auto& r, const auto& p, const auto& o) { return eval::evaluate_cdqa_files(r, p, o); },
         [](const eval::CdqaReport& r) { return eval::format_cdqa_markdown(r); });
   if (which == "cp")
     return run_eval<eval::CpReport, eval::CpOptions>(
         argc - 1, argv + 1, "cp",
         "Cooperative planning: L2 at 0.5-3.0 s (FDE), command accuracy, balanced accuracy, Parse %.",
-        eval::kCpIndexPath,
+        [](const std::filesystem::path& rel) { return eval::cp_references_in(rel); },
         [](const auto& r, const auto& p, const auto& o) { return eval::evaluate_cp_files(r, p, o); },
         [](const eval::CpReport& r) { return eval::format_cp_markdown(r); });
   std::fprintf(stderr, "usage: covlm eval cdqa|cp --release DIR --pred FILE [--split val] [--format md|json] [--out FILE]\n");

@@ -143,6 +143,7 @@ std::string normalize_key(std::string_view k) {
 
 std::optional<std::string> normalize_condition(std::string_view condition) {
   std::string c = normalize_key(condition);
+  if (c == kPublicValidCondition) return std::string(kConditions[0]);
   for (auto k : kConditions)
     if (c == k) return c;
   return std::nullopt;

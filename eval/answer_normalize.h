@@ -52,7 +52,11 @@ std::string read_text_file(const std::filesystem::path& path);
 // CP, in report order.
 inline constexpr std::array<std::string_view, 4> kConditions = {"valid", "ego_only", "blank",
                                                                "shuffled"};
-// "ego-only", "Ego_Only", "ego only" -> "ego_only"; nullopt if not one of the four.
+// The public code's name for the matched roadside image (its structured prediction exports and
+// its dataset's infra_condition): read as "valid".
+inline constexpr std::string_view kPublicValidCondition = "normal";
+// "ego-only", "Ego_Only", "ego only" -> "ego_only"; "normal" -> "valid"; nullopt if not one of
+// the four (or "normal").
 std::optional<std::string> normalize_condition(std::string_view condition);
 // Lower-cased, ' ' and '-' read as '_', trimmed of '_': how keys and ids written by models or
 // people are compared ("Ego-view prediction" -> "ego_view_prediction").

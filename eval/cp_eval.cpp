@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <map>
 #include <unordered_map>
+#include <utility>
 
 namespace covlm::eval {
 namespace {
@@ -16,6 +17,20 @@ constexpr int kPctDecimals = 3;
 constexpr size_t kMismatchExamples = 5;
 constexpr std::array<std::string_view, 7> kCommandNames = {
     "GO_STRAIGHT", "TURN_LEFT", "TURN_RIGHT", "LATERAL_SHIFT", "STOP", "SLOW_DOWN", "UNKNOWN"};
+// The public loader's aliases (its canonical_command in data/dataset.py), after upper-casing and
+// reading spaces and hyphens as underscores.
+constexpr std::array<std::pair<std::string_view, CommandClass>, 10> kCommandAliases = {{
+    {"STRAIGHT", CommandClass::GoStraight},
+    {"FORWARD", CommandClass::GoStraight},
+    {"KEEP_STRAIGHT", CommandClass::GoStraight},
+    {"LEFT", CommandClass::TurnLeft},
+    {"RIGHT", CommandClass::TurnRight},
+    {"MERGE", CommandClass::LateralShift},
+    {"LANE_CHANGE", CommandClass::LateralShift},
+    {"CHANGE_LANE", CommandClass::LateralShift},
+    {"BRAKE", CommandClass::Stop},
+    {"DECELERATE", CommandClass::SlowDown},
+}};
 constexpr std::array<std::string_view, 6> kHorizons = {"0.5s", "1.0s", "1.5s", "2.0s", "2.5s", "3.0s"};
 
 std::optional<CommandClass> from_id(int64_t id) {
@@ -88,12 +103,8 @@ std::optional<CommandClass> parse_command_class(const json& v) {
   for (auto& c : u) c = static_cast<char>(c >= 'a' && c <= 'z' ? c - 'a' + 'A' : c);
   for (size_t i = 0; i < kCommandNames.size(); ++i)
     if (u == kCommandNames[i]) return static_cast<CommandClass>(i);
-  if (u == "STRAIGHT" || u == "FORWARD") return CommandClass::GoStraight;
-  if (u == "LEFT") return CommandClass::TurnLeft;
-  if (u == "RIGHT") return CommandClass::TurnRight;
-  if (u == "MERGE" || u == "LANE_CHANGE") return CommandClass::LateralShift;
-  if (u == "BRAKE") return CommandClass::Stop;
-  if (u == "DECELERATE") return CommandClass::SlowDown;
+  for (const auto& [alias, c] : kCommandAliases)
+    if (u == alias) return c;
   return std::nullopt;
 }
 
@@ -162,6 +173,11 @@ CpReferenceFile parse_cp_references(std::string_view jsonl, const std::string& f
     if (out.problems.size() == before) out.rows.push_back(std::move(r));
   }
   return out;
+}
+
+std::filesystem::path cp_references_in(const std::filesystem::path& release) {
+  const auto refs = release / kCpReferencesPath;
+  return std::filesystem::exists(refs) ? refs : release / kCpIndexPath;
 }
 
 CpReferenceFile read_cp_references(const std::filesystem::path& path) {
@@ -317,6 +333,7 @@ CpReport score_cp(const std::vector<CpReference>& references, const std::vector<
       ++present;
     }
     s.balanced_accuracy = recall_sum / present;
+    s.macro_all_classes = recall_sum / kPublicCommandLabels;
     report.conditions.push_back(std::move(s));
   }
   return report;
@@ -385,6 +402,7 @@ json to_json(const CpReport& report) {
     c["waypoint_ADE_each_step"] = steps;
     c["final_displacement_error"] = m(s.l2_m[5]);
     c["macro_command_accuracy_present_classes"] = m(s.balanced_accuracy);
+    c["macro_command_accuracy_all_classes"] = m(s.macro_all_classes);
     if (valid && &s != valid) c["delta_fde_vs_valid_m"] = m(s.l2_m[5] - valid->l2_m[5]);
     j["conditions"][s.condition] = std::move(c);
   }

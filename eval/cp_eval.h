@@ -34,6 +34,11 @@ namespace covlm::eval {
 
 // Where the release keeps the CP index, relative to the release directory.
 inline constexpr std::string_view kCpIndexPath = "index.jsonl";
+// The CP references: every CP example of both splits, whatever the review (the index holds only
+// the examples whose rationale passed, so it cannot be the evaluation set of a release in review).
+inline constexpr std::string_view kCpReferencesPath = "cp_eval/references.jsonl";
+// kCpReferencesPath in `release`, or kCpIndexPath for a release written before it existed.
+std::filesystem::path cp_references_in(const std::filesystem::path& release);
 
 // Ids as the public code and covlm::Command use them (builder/layers/planning.h).
 enum class CommandClass : int {
@@ -41,9 +46,13 @@ enum class CommandClass : int {
   Unknown = 6
 };
 inline constexpr int kSupportedCommands = 6;  // UNKNOWN is not a class a reference can have
+// The public metrics' `macro_command_accuracy_all_classes` averages the recall over all seven
+// labels of its COMMANDS list, UNKNOWN included (which no reference has, so it adds 0) and a
+// class absent from the references as 0.
+inline constexpr int kPublicCommandLabels = 7;
 std::string_view command_class_name(CommandClass c);  // "GO_STRAIGHT", ...
-// Names, the public loader's aliases (STRAIGHT/FORWARD, LEFT, RIGHT, MERGE/LANE_CHANGE, BRAKE,
-// DECELERATE), integer ids 0..6 (also as an integral float or a digit string). Case-insensitive;
+// Names, the public loader's aliases (STRAIGHT/FORWARD/KEEP_STRAIGHT, LEFT, RIGHT,
+// MERGE/LANE_CHANGE/CHANGE_LANE, BRAKE, DECELERATE), integer ids 0..6 (also as an integral float or a digit string). Case-insensitive;
 // spaces and hyphens read as underscores ("Go straight", "lane-change"). "UNKNOWN" / 6 parse to
 // Unknown; anything else is nullopt.
 std::optional<CommandClass> parse_command_class(const nlohmann::json& v);
@@ -133,6 +142,7 @@ struct CpConditionScores {
   int command_correct = 0;
   double command_accuracy = 0;   // fraction
   double balanced_accuracy = 0;  // mean recall over classes with n > 0
+  double macro_all_classes = 0;  // sum of recalls / kPublicCommandLabels
   std::array<ClassRecall, kSupportedCommands> per_class{};
   // confusion[reference class][predicted class], predicted including UNKNOWN (6).
   std::array<std::array<int, 7>, kSupportedCommands> confusion{};
@@ -158,7 +168,8 @@ CpReport evaluate_cp_files(const std::filesystem::path& index, const std::filesy
 
 // Sorted keys, metres and fractions rounded to 4 decimals, Parse % to 3; per condition our keys
 // and the public metrics keys (waypoint_ADE_each_step, final_displacement_error,
-// command_accuracy, macro_command_accuracy_present_classes); delta_fde_vs_valid_m from
+// command_accuracy, macro_command_accuracy_present_classes, macro_command_accuracy_all_classes);
+// delta_fde_vs_valid_m from
 // unrounded values.
 nlohmann::json to_json(const CpReport& report);
 // The paper's table (L2 per horizon, FDE, ΔFDE, Acc., Bal., Parse %) and the per-class recall.

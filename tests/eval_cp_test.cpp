@@ -198,6 +198,8 @@ TEST(CpEval, JsonHasPublicKeysAndMarkdownTheTable) {
   EXPECT_EQ(v["final_displacement_error"], 3.6);
   EXPECT_EQ(v["command_accuracy"], 0.2);
   EXPECT_EQ(v["macro_command_accuracy_present_classes"], 0.1111);
+  EXPECT_EQ(v["macro_command_accuracy_all_classes"], 0.0476);  // (1/3 + 0 + 0) / 7
+  EXPECT_EQ(j["conditions"]["blank"]["macro_command_accuracy_all_classes"], 0.1905);  // (1/3 + 1 + 0) / 7
   EXPECT_EQ(v["parse_pct"], 60.0);
   EXPECT_EQ(v["l2_m"]["1.0s"], 2.0);
   EXPECT_TRUE(v["per_class"]["TURN_RIGHT"]["recall"].is_null());

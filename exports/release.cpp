@@ -15,6 +15,7 @@
 
 #include "builder/drafts/context.h"
 #include "builder/drafts/evaluate.h"
+#include "builder/layers/categories.h"
 #include "builder/layers/templates.h"
 #include "builder/paths.h"
 #include "builder/rules.h"
@@ -25,6 +26,7 @@
 #include "db/work_db.h"
 #include "exports/evidence_figure.h"
 #include "exports/l1_files.h"
+#include "exports/public_index.h"
 #include "exports/release_controls.h"
 
 namespace covlm::exports {
@@ -36,6 +38,8 @@ constexpr const char* kFormat = "covlm-release-v1";
 constexpr const char* kL2Dir = "l2_scene_v1";
 constexpr const char* kL3Dir = "l3_vlm_qa_v1";
 constexpr const char* kL4Dir = "l4_cot_v1";
+constexpr const char* kCpReferences = "cp_eval/references.jsonl";
+constexpr const char* kIndexProvenance = "index_provenance.jsonl";
 constexpr std::array<const char*, 3> kLayers = {"L2", "L3", "L4"};
 constexpr std::array<const char*, 3> kStatuses = {"pass", "pending", "reject"};
 // The paper's five consistency checks (Table "Annotation validation"), as db::CheckRecord names them.
@@ -203,13 +207,16 @@ class ReleaseWriter {
     load_versions();
 
     write_l1_files(wdb_, stage_);
+    // The public index builder fails on a missing L4 folder, so it exists even when empty.
+    fs::create_directories(stage_ / kL4Dir);
     auto frames = wdb_.frames();
     std::sort(frames.begin(), frames.end(),
               [](const FrameRecord& a, const FrameRecord& b) { return a.sample_id < b.sample_id; });
-    std::string index;
+    std::string cp_references;
     std::map<std::string, std::vector<std::string>> splits{{"train", {}}, {"val", {}}};
     for (const auto& f : frames) {
       const auto ctx = drafts::load_frame_context(wdb_, f);
+      require_public_categories(*ctx);
       splits[f.split].push_back(f.sample_id);
       // A frame whose roadside frame is missing from the source has no image to give.
       if (f.roadside_present && !f.infra_image.empty())
@@ -220,13 +227,14 @@ class ReleaseWriter {
       if (ctx->is_cp_example()) {
         ++rep_.cp_examples;
         ++cp_per_split_[f.split];
-        index += write_l4_and_index_row(*ctx, l2, l3).dump() + "\n";
+        cp_references += write_cp_example(*ctx, l2, l3).dump() + "\n";
       }
       const bool in_eval = o_.eval_split == "all" || f.split == o_.eval_split;
       if (in_eval && (ctx->is_cp_example() || o_.cdqa_eval_all_frames))
         eval_.push_back({f, ctx->is_cp_example(), ctx->cdqa});
     }
-    put("index.jsonl", index);
+    write_index();
+    put(kCpReferences, cp_references);
     for (const auto& [split, ids] : splits) {
       std::string s;
       for (const auto& id : ids) s += id + "\n";
@@ -323,6 +331,17 @@ class ReleaseWriter {
     return &it->second;
   }
 
+  // Categories come from builder/layers/categories.h at the evidence stage; a database built
+  // before it holds lower-cased SPD classes, which the public encoder would read as unknown.
+  void require_public_categories(const drafts::FrameContext& ctx) const {
+    for (const auto& o : ctx.objects)
+      if (!parse_category(o.category))
+        throw std::runtime_error(o_.work_db.string() + ": object " + std::to_string(o.object_index) + " of " +
+                                 ctx.frame.sample_id + " has category '" + o.category +
+                                 "', outside the public vocabulary (builder/layers/categories.h): the evidence "
+                                 "stage predates it; rerun covlm build --stages evidence and the stages after it");
+  }
+
   json frame_header(const FrameRecord& f) const {
     return {{"sample_id", f.sample_id},
             {"split", f.split},
@@ -387,7 +406,9 @@ class ReleaseWriter {
     return true;
   }
 
-  json write_l4_and_index_row(const drafts::FrameContext& ctx, bool has_l2, bool has_l3) {
+  // The L4 file and the index row of a CP example when it is complete, and its CP reference
+  // (cp_eval/references.jsonl: every CP example, whatever the review).
+  json write_cp_example(const drafts::FrameContext& ctx, bool has_l2, bool has_l3) {
     const FrameRecord& f = ctx.frame;
     const PlanningTarget& plan = *ctx.plan;
     const auto critical = drafts::critical_objects(ctx, rules_.l4);
@@ -417,47 +438,90 @@ class ReleaseWriter {
     const std::string command(command_name(plan.command));
     const json l3_path = has_l3 ? json(release_path(kL3Dir, f.sample_id)) : json();
 
-    json l4_path, target_text = "";
-    if (const Version* v = included(db::item_id_for(f.sample_id, "L4"))) {
-      const json c = parse_content(v->v);
-      json j = frame_header(f);
-      j["gt_action"] = {{"command", command},
-                        {"command_id", static_cast<int>(plan.command)},
-                        {"waypoints", waypoints},
-                        {"horizon_sec", 3.0},
-                        {"natural_language", "The ego vehicle " + drafts::command_phrase(plan.command) + " (" +
-                                                 command + ") over the next 3.0 s."}};
-      j["l4_cot"] = {{"scene_overview", text_field(c, "scene_overview")},
-                     {"critical_objects_v2x", text_field(c, "critical_objects_v2x")},
-                     {"decision_reasoning", text_field(c, "decision_reasoning")}};
-      j["critical_object_ids"] = ids;
-      j["infra_only_critical_ids"] = infra_ids;
-      j["input_bundle"] = {{"l3_path", l3_path},
-                           {"l2_path", has_l2 ? json(release_path(kL2Dir, f.sample_id)) : json()}};
-      j["trajectory_grounded_infra_role"] = text_field(c, "trajectory_grounded_infra_role");
-      j["critical_object_table"] = std::move(table);
-      j["review_status"] = v->status;
-      j["provenance"] = file_provenance();
-      j["provenance"]["item"] = version_provenance(v->v);
-      put(std::string(kL4Dir) + "/" + f.sample_id + ".json", j.dump(1) + "\n");
-      ++rep_.l4;
-      l4_path = release_path(kL4Dir, f.sample_id);
-      target_text = drafts::l4_text(c, rules_);
+    const json reference = {{"sample_id", f.sample_id}, {"token", f.vehicle_frame},  {"split", f.split},
+                            {"scene_token", f.sequence_id}, {"command", command},       {"waypoints", waypoints},
+                            {"horizon_sec", 3.0}};
+    const Version* v = included(db::item_id_for(f.sample_id, "L4"));
+    if (!v) {
+      leave_out(f.sample_id, left_out_reason(db::item_id_for(f.sample_id, "L4")));
+      return reference;
     }
-    return {{"sample_id", f.sample_id},
-            {"token", f.vehicle_frame},
-            {"split", f.split},
-            {"scene_token", f.sequence_id},
-            {"ego_image", image_json(f.ego_image)},
-            {"infra_image", image_json(f.infra_image)},
-            {"l4_path", l4_path},
-            {"l3_path", l3_path},
-            {"target_text", target_text},
-            {"command", command},
-            {"waypoints", std::move(waypoints)},
-            {"horizon_sec", 3.0},
-            {"critical_object_ids", std::move(ids)},
-            {"infra_only_critical_ids", std::move(infra_ids)}};
+    const json c = parse_content(v->v);
+    json j = frame_header(f);
+    j["gt_action"] = {{"command", command},
+                      {"command_id", static_cast<int>(plan.command)},
+                      {"waypoints", waypoints},
+                      {"horizon_sec", 3.0},
+                      {"natural_language", "The ego vehicle " + drafts::command_phrase(plan.command) + " (" + command +
+                                               ") over the next 3.0 s."}};
+    j["l4_cot"] = {{"scene_overview", text_field(c, "scene_overview")},
+                   {"critical_objects_v2x", text_field(c, "critical_objects_v2x")},
+                   {"decision_reasoning", text_field(c, "decision_reasoning")}};
+    j["critical_object_ids"] = ids;
+    j["infra_only_critical_ids"] = infra_ids;
+    j["input_bundle"] = {{"l3_path", l3_path},
+                         {"l2_path", has_l2 ? json(release_path(kL2Dir, f.sample_id)) : json()}};
+    j["trajectory_grounded_infra_role"] = text_field(c, "trajectory_grounded_infra_role");
+    j["critical_object_table"] = std::move(table);
+    j["review_status"] = v->status;
+    j["provenance"] = file_provenance();
+    j["provenance"]["item"] = version_provenance(v->v);
+
+    // The L4 folder holds exactly the examples the public builder turns into index rows, and
+    // each row's target_text passes the public three-part parser; anything else stays out of
+    // both, counted with its reason.
+    PublicIndexRow row = public_index_row(f.sample_id, j, o_.release_prefix + kL4Dir);
+    std::string reason;
+    if (!row.missing.empty()) {
+      reason = "no " + row.missing.front();
+    } else if (const auto problems = three_part_problems(row.row["target_text"].get<std::string>());
+               !problems.empty()) {
+      reason = "target_text rejected by the three-part parser: " + problems.front();
+    }
+    if (!reason.empty()) {
+      unexport(v);
+      leave_out(f.sample_id, reason);
+      return reference;
+    }
+    put(std::string(kL4Dir) + "/" + f.sample_id + ".json", j.dump(1) + "\n");
+    ++rep_.l4;
+    // The side file says who drafted each row's text: the rows themselves stay the builder's.
+    json side = version_provenance(v->v);
+    side["sample_id"] = f.sample_id;
+    side["review_status"] = v->status;
+    side["l4_item_id"] = v->v.item_id;
+    index_rows_[f.sample_id + ".json"] = {python_json_dumps(row.row) + "\n", side.dump() + "\n"};
+    return reference;
+  }
+
+  // Rows in the builder's order: sorted L4 file names.
+  void write_index() {
+    std::string index, side;
+    for (const auto& [file, texts] : index_rows_) {
+      index += texts.first;
+      side += texts.second;
+    }
+    put("index.jsonl", index);
+    put(kIndexProvenance, side);
+    rep_.index_rows = static_cast<int>(index_rows_.size());
+    for (const auto& [reason, n] : left_out_) rep_.left_out += n;
+  }
+
+  void leave_out(const std::string& sample_id, const std::string& reason) {
+    ++left_out_[reason];
+    left_out_samples_.push_back({{"sample_id", sample_id}, {"reason", reason}});
+  }
+
+  // Why an L4 item is not in the release (called after included() said so).
+  std::string left_out_reason(const std::string& item_id) const {
+    const auto it = versions_.find(item_id);
+    if (it == versions_.end()) return "not drafted";
+    return "review status " + it->second.status;
+  }
+
+  // An included version that is not written after all does not count as exported.
+  void unexport(const Version* v) {
+    exported_.erase(std::remove(exported_.begin(), exported_.end(), v), exported_.end());
   }
 
   void write_eval() {
@@ -539,10 +603,14 @@ class ReleaseWriter {
     for (const char* c : kFiveChecks) checks[c] = {0, 0};
     std::pair<int, int> rule_answer{0, 0};
     std::map<std::string, std::map<std::string, int>> inspected;
-    for (const char* l : kLayers)
+    std::map<std::string, std::map<std::string, int>> drafters;  // layer -> drafter -> texts
+    for (const char* l : kLayers) {
       for (const char* s : {"pass", "pending"}) inspected[l][s] = 0;
+      drafters[l] = {};
+    }
     for (const Version* v : exported_) {
       ++inspected[layer_of(v->v.item_id)][v->status];
+      ++drafters[layer_of(v->v.item_id)][v->v.drafter];
       for (const auto& c : v->v.checks) {
         auto* slot = c.check == drafts::kRuleAnswerCheck ? &rule_answer : nullptr;
         if (auto it = checks.find(c.check); it != checks.end()) slot = &it->second;
@@ -554,13 +622,20 @@ class ReleaseWriter {
     json jc = json::object();
     for (const auto& [name, pc] : checks) jc[name] = {{"passed", pc.first}, {"checked", pc.second}};
     const double per_frame = rep_.frames ? static_cast<double>(rep_.l3) / rep_.frames : 0.0;
-    const json j = {{"scene_descriptions", {{"exported", rep_.l2}, {"frames", rep_.frames}}},
+    const json j = {{"scene_descriptions", {{"exported", rep_.l2}, {"frames", rep_.frames}, {"drafters", drafters["L2"]}}},
                     {"cdqa_annotations",
                      {{"exported", rep_.l3},
                       {"frames", rep_.frames},
                       {"per_frame", fixed(per_frame, 3)},
-                      {"templates", static_cast<int>(templates_.templates.size())}}},
-                    {"rationales", {{"exported", rep_.l4}, {"cp_examples", rep_.cp_examples}}},
+                      {"templates", static_cast<int>(templates_.templates.size())},
+                      {"drafters", drafters["L3"]}}},
+                    {"rationales",
+                     {{"exported", rep_.l4},
+                      {"cp_examples", rep_.cp_examples},
+                      {"drafters", drafters["L4"]},
+                      {"index_rows", rep_.index_rows},
+                      {"left_out_of_index", rep_.left_out},
+                      {"left_out_by_reason", left_out_}}},
                     {"cp_examples", {{"train", cp_per_split_["train"]}, {"val", cp_per_split_["val"]}}},
                     {"consistency_checks", std::move(jc)},
                     {"rule_answer_check", {{"passed", rule_answer.first}, {"checked", rule_answer.second}}},
@@ -638,6 +713,17 @@ class ReleaseWriter {
                       {"exported", std::move(exported)},
                       {"skipped_by_status", rep_.skipped_by_status},
                       {"undrafted", rep_.undrafted}}},
+                    {"index",
+                     {{"file", "index.jsonl"},
+                      {"provenance_file", kIndexProvenance},
+                      {"public_builder",
+                       std::string("projects/covla_baseline/data/build_index.py --l4-dir ") + o_.release_prefix +
+                           kL4Dir + " --target-parts 3"},
+                      {"rows", rep_.index_rows},
+                      {"cp_examples", rep_.cp_examples},
+                      {"left_out", rep_.left_out},
+                      {"left_out_by_reason", left_out_},
+                      {"left_out_samples", left_out_samples_}}},
                     {"options",
                      {{"dataset_prefix", o_.dataset_prefix},
                       {"release_prefix", o_.release_prefix},
@@ -674,6 +760,10 @@ class ReleaseWriter {
   std::map<std::string, std::pair<std::string, int64_t>>
       hashed_;  // release path -> sha256, size  // every key frame: the shuffled controls cover whole splits
   std::map<std::string, int> cp_per_split_;
+  // L4 file name -> (index row, index_provenance row); a map keeps the builder's sorted order.
+  std::map<std::string, std::pair<std::string, std::string>> index_rows_;
+  std::map<std::string, int> left_out_;  // reason -> CP examples
+  json left_out_samples_ = json::array();
 };
 
 }  // namespace

@@ -9,6 +9,7 @@
 //                                      review_status, provenance}
 //   l3_vlm_qa_v1/{sample_id}.json     {sample_id, split, token, scene_token, ego_image, infra_image,
 //                                      catalog: [{id, token, category, distance_m, position}],
+//                                      (category: the public vocabulary, builder/layers/categories.h)
 //                                      records: [{item_id, template_id, question, answer, reason,
 //                                      answer_source, use, eligible, exclusion_reason, review_status,
 //                                      rule_fields, provenance}], provenance}
@@ -21,11 +22,15 @@
 //                                      critical_object_table[{label, id, aliases, distance_m,
 //                                      instant_speed_mps, smoothed_speed_mps, motion_state_refined,
 //                                      ...}], review_status, provenance
-//   index.jsonl                       one row per CP example (both splits), the public index
-//                                      builder's fields: sample_id, token, split, scene_token,
-//                                      ego_image, infra_image, l4_path, l3_path, target_text, command,
-//                                      waypoints, horizon_sec, critical_object_ids,
-//                                      infra_only_critical_ids
+//   index.jsonl                       exactly the rows the public index builder writes from
+//                                      l4_cot_v1/ with --target-parts 3 (exports/public_index.h), byte
+//                                      for byte: sample_id, token, split, scene_token, ego_image,
+//                                      infra_image, l4_path, l3_path, target_text, command, waypoints,
+//                                      horizon_sec, critical_object_ids, infra_only_critical_ids
+//   index_provenance.jsonl            one row per index row, same order: {sample_id, l4_item_id,
+//                                      review_status, drafter, model, server_model, prompts_version,
+//                                      prompt_sha256, version_no, origin, draft_status, checks}: who
+//                                      wrote the row's target_text (the rows stay the builder's)
 //   splits/train.txt, splits/val.txt  every key frame's sample id, sorted, one per line
 //   cdqa_eval/prompts.jsonl           one row per (evaluation frame, condition): the stored bundle
 //                                      (catalog with neutral tokens, the seven tasks) with `split`
@@ -33,6 +38,9 @@
 //                                      roadside_image is {kind: shuffled, path, donor_sample_id}
 //   cdqa_eval/references.jsonl        one row per (evaluation frame, task): {sample_id, split, task,
 //                                      kind, template_id, answer, options?, eligible, exclusion_reason}
+//   cp_eval/references.jsonl          one row per CP example (both splits, whatever the review):
+//                                      {sample_id, token, split, scene_token, command, waypoints,
+//                                      horizon_sec}; what `covlm eval cp` scores against
 //   cp_eval/prompts.jsonl             one row per CP example of the evaluation split: {sample_id,
 //                                      split, token, ego_image, infra_image, shuffled_infra_image,
 //                                      prompt, prompt_version, image_pixel_budget, max_new_tokens}
@@ -52,14 +60,20 @@
 //   release-relative paths behind `release_prefix`. With the defaults both resolve from the
 //   root of a checkout of the public code (data/V2X-Seq-SPD/, data/covlm_bench/); the L1 files
 //   keep write_l1_files()'s unprefixed image paths.
-// - Review gates only the drafted layers (L2, L3, L4 items). Rule-computed files (L1, index,
-//   splits, CDQA references, prompts, controls) are always written: they follow from the
-//   records and the rules file, not from a reviewer. So with every item pending and
-//   include_pending off, the release holds no l2/l3/l4 folder and everything else.
+// - Review gates the drafted layers (L2, L3, L4 items) and the index (its target_text is the
+//   L4 text). Rule-computed files (L1, splits, CDQA and CP references, prompts, controls) are
+//   always written: they follow from the records and the rules file, not from a reviewer. So
+//   with every item pending and include_pending off, the release holds no l2/l3 folder, an
+//   empty l4 folder, an empty index (the manifest says why) and everything else.
 // - A layer's file for a frame is written when at least one of its items is included: the L3
-//   file holds only the included records; L2 and L4 (one item each) go in with their item.
-//   An index row whose L3 or L4 file is absent has null l3_path / l4_path (and an empty
-//   target_text: it is the L4's three headed parts).
+//   file holds only the included records; L2 goes in with its item. The L4 folder is always
+//   there (the public builder fails without it) and holds exactly the CP examples of the index:
+//   an included rationale whose row the builder would skip (no image path) or whose target_text
+//   the public three-part parser rejects is left out of both, like one not passed yet; the
+//   manifest's `index` section and stats/validation.json count what was left out and why. An
+//   index row's l3_path is null when the frame's L3 file is absent.
+// - Categories are the public loader's (`category`) beside the SPD class (`category_raw`); the
+//   export refuses a database whose objects carry any other word.
 // - CDQA references are the rule answers with neutral tokens (cdqa_items.rule_answer), not the
 //   reviewed L3 text, so a rejected L3 record leaves the references unchanged.
 // - Evaluation frames: the CP examples of `eval_split` ("val", "train" or "all"), or every key
@@ -124,6 +138,8 @@ struct ReleaseReport {
   int frames = 0;  // key frames (every one has its L1 files)
   int cp_examples = 0;
   int l2 = 0, l3 = 0, l4 = 0;  // items exported (L3: records)
+  int index_rows = 0;          // = l4: the L4 folder and the index hold the same examples
+  int left_out = 0;            // CP examples without an L4 file and index row (manifest: why)
   int l2_files = 0, l3_files = 0;
   int eval_frames = 0, controls = 0;  // CDQA evaluation frames; of them, those with a shuffled donor
   int files = 0;                      // in the manifest, plus the manifest

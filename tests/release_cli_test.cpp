@@ -53,8 +53,9 @@ TEST(ReleaseCli, ReviewExportAndEvaluate) {
   // Nothing reviewed: without --include-pending no drafted layer goes in.
   out = run("export --work " + db + " --out '" + (dir / "strict").string() + "'", &rc);
   ASSERT_EQ(rc, 0) << out;
-  EXPECT_FALSE(fs::exists(dir / "strict/l4_cot_v1"));
-  EXPECT_TRUE(fs::exists(dir / "strict/index.jsonl"));
+  EXPECT_TRUE(fs::is_directory(dir / "strict/l4_cot_v1"));
+  EXPECT_TRUE(fs::is_empty(dir / "strict/l4_cot_v1"));
+  EXPECT_TRUE(fs::is_empty(dir / "strict/index.jsonl"));
 
   // Pass one L4 rationale and reject another: only the passed one is exported.
   std::string passed, rejected;
@@ -102,7 +103,9 @@ TEST(ReleaseCli, ReviewExportAndEvaluate) {
   EXPECT_GT(valid["n"].get<int>(), 0);
   EXPECT_LT(cj["conditions"]["blank"]["groups"]["overall"]["correct"].get<int>(), valid["n"].get<int>());
 
-  const auto index = read_jsonl(dir / "rel/index.jsonl");
+  // The CP references hold every CP example; the index only the one passed rationale.
+  EXPECT_EQ(read_jsonl(dir / "rel/index.jsonl").size(), 1u);
+  const auto index = read_jsonl(dir / "rel/cp_eval/references.jsonl");
   {
     std::ofstream p(dir / "cp.jsonl");
     for (const auto& r : index)

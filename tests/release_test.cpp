@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
@@ -14,9 +15,11 @@
 #include <stdexcept>
 
 #include "builder/build.h"
+#include "builder/layers/categories.h"
 #include "builder/util/sha256.h"
 #include "db/drafts_db.h"
 #include "db/work_db.h"
+#include "exports/public_index.h"
 #include "exports/release_controls.h"
 #include "tests/fixtures.h"
 
@@ -174,20 +177,41 @@ TEST(Release, WithEveryItemPendingOnlyTheRuleComputedFilesAreWritten) {
   const ReleaseReport r = write_release(o);
   EXPECT_EQ(r.l2 + r.l3 + r.l4, 0);
   EXPECT_EQ(r.skipped_by_status, facts().versions);
-  for (const char* d : {"l2_scene_v1", "l3_vlm_qa_v1", "l4_cot_v1"}) EXPECT_FALSE(fs::exists(o.out / d)) << d;
-  for (const char* f : {"index.jsonl", "splits/train.txt", "splits/val.txt", "cdqa_eval/prompts.jsonl",
-                        "cdqa_eval/references.jsonl", "cp_eval/prompts.jsonl", "controls/shuffled.json",
-                        "stats/validation.json", "manifest.json", "templates/rules-v1.json"})
+  for (const char* d : {"l2_scene_v1", "l3_vlm_qa_v1"}) EXPECT_FALSE(fs::exists(o.out / d)) << d;
+  for (const char* f : {"index.jsonl", "index_provenance.jsonl", "splits/train.txt", "splits/val.txt",
+                        "cdqa_eval/prompts.jsonl", "cdqa_eval/references.jsonl", "cp_eval/prompts.jsonl",
+                        "cp_eval/references.jsonl", "controls/shuffled.json", "stats/validation.json",
+                        "manifest.json", "templates/rules-v1.json"})
     EXPECT_TRUE(fs::is_regular_file(o.out / f)) << f;
   EXPECT_EQ(std::distance(fs::directory_iterator(o.out / "l1_perception"), fs::directory_iterator()), r.frames);
 
-  const auto index = read_jsonl(o.out / "index.jsonl");
-  EXPECT_EQ(static_cast<int>(index.size()), facts().cp);
-  for (const auto& row : index) {
-    EXPECT_TRUE(row["l4_path"].is_null());
-    EXPECT_TRUE(row["l3_path"].is_null());
-    EXPECT_EQ(row["target_text"], "");
+  // The public builder needs the L4 folder (it raises without one): there, and empty, and the
+  // index has no row rather than rows without a target. The manifest and the validation table
+  // say how many were left out and why.
+  EXPECT_TRUE(fs::is_directory(o.out / "l4_cot_v1"));
+  EXPECT_TRUE(fs::is_empty(o.out / "l4_cot_v1"));
+  EXPECT_EQ(slurp(o.out / "index.jsonl"), "");
+  EXPECT_EQ(slurp(o.out / "index_provenance.jsonl"), "");
+  EXPECT_EQ(r.index_rows, 0);
+  EXPECT_EQ(r.left_out, facts().cp);
+  const json why = {{"review status pending", facts().cp}};
+  const json mi = read_json(o.out / "manifest.json")["index"];
+  EXPECT_EQ(mi["rows"], 0);
+  EXPECT_EQ(mi["cp_examples"], facts().cp);
+  EXPECT_EQ(mi["left_out"], facts().cp);
+  EXPECT_EQ(mi["left_out_by_reason"], why);
+  EXPECT_EQ(mi["left_out_samples"].size(), static_cast<size_t>(facts().cp));
+  const json vr = read_json(o.out / "stats/validation.json")["rationales"];
+  EXPECT_EQ(vr["index_rows"], 0);
+  EXPECT_EQ(vr["left_out_of_index"], facts().cp);
+  EXPECT_EQ(vr["left_out_by_reason"], why);
+  EXPECT_EQ(vr["drafters"], json::object());
+  // CP references (rule-computed) cover every CP example whatever the review.
+  const auto cp_refs = read_jsonl(o.out / "cp_eval/references.jsonl");
+  EXPECT_EQ(static_cast<int>(cp_refs.size()), facts().cp);
+  for (const auto& row : cp_refs) {
     EXPECT_EQ(row["waypoints"].size(), 6u);
+    EXPECT_FALSE(row.contains("target_text"));
   }
   // References come from the rule answers, whatever the review says.
   EXPECT_EQ(read_jsonl(o.out / "cdqa_eval/references.jsonl").size(), static_cast<size_t>(7 * r.eval_frames));
@@ -204,8 +228,14 @@ TEST(Release, WithEveryItemPendingOnlyTheRuleComputedFilesAreWritten) {
   EXPECT_EQ(rp.l3, 16 * rp.frames);
   const std::string sid = first_val_cp_example(p.out);
   EXPECT_EQ(read_json(p.out / "l4_cot_v1" / (sid + ".json"))["review_status"], "pending");
-  for (const auto& rec : read_json(p.out / "l3_vlm_qa_v1" / (sid + ".json"))["records"])
-    EXPECT_EQ(rec["review_status"], "pending");
+  EXPECT_EQ(rp.index_rows, facts().cp);
+  for (const auto& side : read_jsonl(p.out / "index_provenance.jsonl")) {
+    EXPECT_EQ(side["review_status"], "pending");
+    EXPECT_EQ(side["drafter"], "offline");
+  }
+  const json l3 = read_json(p.out / "l3_vlm_qa_v1" / (sid + ".json"));  // held: a temporary's member would dangle
+  EXPECT_EQ(l3["records"].size(), 16u);
+  for (const auto& rec : l3["records"]) EXPECT_EQ(rec["review_status"], "pending");
 }
 
 TEST(Release, AReviewersRejectRemovesExactlyThatRecord) {
@@ -346,8 +376,100 @@ TEST(Release, L4FilesCarryEveryFieldThePublicIndexBuilderReads) {
     EXPECT_EQ(row["waypoints"], l4["gt_action"]["waypoints"]);
     EXPECT_EQ(row["command"], l4["gt_action"]["command"]);
     EXPECT_EQ(row["critical_object_ids"], l4["critical_object_ids"]);
-    EXPECT_EQ(row["target_text"].get<std::string>().rfind("Part 1 - Scene overview: ", 0), 0u);
+    EXPECT_EQ(row["target_text"].get<std::string>().rfind("Part 1 - Scene overview:\n", 0), 0u);
+    EXPECT_EQ(exports::three_part_problems(row["target_text"].get<std::string>()), std::vector<std::string>{})
+        << row["sample_id"];
   }
+
+  // Byte for byte what the public builder writes from the L4 folder as it is on disk (sorted
+  // file names, --l4-dir data/covlm_bench/l4_cot_v1), and the side file in the same order
+  // naming who drafted each row's text.
+  std::vector<fs::path> l4_files;
+  for (const auto& e : fs::directory_iterator(o.out / "l4_cot_v1")) l4_files.push_back(e.path());
+  std::sort(l4_files.begin(), l4_files.end());
+  std::string rebuilt;
+  for (const auto& p : l4_files) {
+    const auto r = exports::public_index_row(p.stem().string(), read_json(p), rprefix + "l4_cot_v1");
+    EXPECT_TRUE(r.missing.empty()) << p;
+    rebuilt += exports::python_json_dumps(r.row) + "\n";
+  }
+  EXPECT_EQ(slurp(o.out / "index.jsonl"), rebuilt);
+  const auto side = read_jsonl(o.out / "index_provenance.jsonl");
+  ASSERT_EQ(side.size(), index.size());
+  for (size_t i = 0; i < side.size(); ++i) {
+    EXPECT_EQ(side[i]["sample_id"], index[i]["sample_id"]);
+    EXPECT_EQ(side[i]["drafter"], "offline");
+    EXPECT_EQ(side[i]["review_status"], "pass");
+  }
+  const json v = read_json(o.out / "stats/validation.json");
+  EXPECT_EQ(v["rationales"]["drafters"], (json{{"offline", facts().cp}}));
+  EXPECT_EQ(v["rationales"]["left_out_of_index"], 0);
+  EXPECT_EQ(v["scene_descriptions"]["drafters"], (json{{"offline", facts().frames.size()}}));
+}
+
+// Every category a released file or the statistics show is a word of the public vocabulary,
+// with the SPD class beside it in L1.
+TEST(Release, CategoriesAreThePublicLoadersWords) {
+  const ReleaseOptions o = everything_passes("categories");
+  write_release(o);
+  std::set<std::string> seen, raw;
+  // (Each file is held in a variable: a range-for over a member of a temporary would dangle.)
+  for (const auto& e : fs::directory_iterator(o.out / "l1_perception")) {
+    const json file = read_json(e.path());
+    for (const auto& obj : file["objects"]) {
+      seen.insert(obj["category"].get<std::string>());
+      raw.insert(obj["category_raw"].get<std::string>());
+      EXPECT_EQ(obj["category"].get<std::string>(),
+                category_name(public_category(obj["category_raw"].get<std::string>())));
+    }
+  }
+  for (const auto& e : fs::directory_iterator(o.out / "l3_vlm_qa_v1")) {
+    const json file = read_json(e.path());
+    for (const auto& c : file["catalog"]) seen.insert(c["category"].get<std::string>());
+  }
+  for (const auto& e : fs::directory_iterator(o.out / "l4_cot_v1")) {
+    const json file = read_json(e.path());
+    for (const auto& c : file["critical_object_table"]) seen.insert(c["category"].get<std::string>());
+  }
+  const json stats = read_json(o.out / "stats/evidence_statistics.json");
+  for (const auto& [cls, by_source] : stats["by_class_and_source"].items()) seen.insert(cls);
+  for (const auto& c : seen) EXPECT_TRUE(parse_category(c)) << c;
+  // The sample has classes whose lower-cased SPD name is not a public word.
+  EXPECT_TRUE(raw.count("TrafficCone") || raw.count("Tricyclist") || raw.count("Barrowlist"));
+}
+
+// A passed rationale whose text the public three-part parser would reject (a "Command:" line)
+// is left out of the L4 folder and the index, and the manifest says so.
+TEST(Release, ARationaleThePublicParserRejectsIsLeftOutWithItsReason) {
+  const fs::path db = testing::temp_dir("release-parser-db") / "work.db";
+  fs::copy_file(work_db(), db);
+  std::string item, sid;
+  {
+    db::WorkDb w(db);
+    auto v = db::current_versions(w.conn(), "L4").front();
+    item = v.item_id;
+    sid = item.substr(0, item.size() - 3);
+    json c = json::parse(v.content_json);
+    c["decision_reasoning"] = c["decision_reasoning"].get<std::string>() + "\nCommand: STOP";
+    v.content_json = c.dump();
+    v.version_no += 1;
+    v.origin = "corrected";
+    v.drafter = "reviewer";
+    ASSERT_TRUE(db::insert_version(w.conn(), v));
+  }
+  ReleaseOptions o = everything_passes("parser-reject");
+  o.work_db = db;
+  const ReleaseReport r = write_release(o);
+  EXPECT_FALSE(fs::exists(o.out / "l4_cot_v1" / (sid + ".json")));
+  EXPECT_EQ(r.l4, facts().cp - 1);
+  EXPECT_EQ(r.index_rows, facts().cp - 1);
+  EXPECT_EQ(r.left_out, 1);
+  for (const auto& row : read_jsonl(o.out / "index.jsonl")) EXPECT_NE(row["sample_id"], sid);
+  const json mi = read_json(o.out / "manifest.json")["index"];
+  const std::string reason = "target_text rejected by the three-part parser: forbidden_command_field";
+  EXPECT_EQ(mi["left_out_by_reason"], (json{{reason, 1}}));
+  EXPECT_EQ(mi["left_out_samples"], (json::array({{{"sample_id", sid}, {"reason", reason}}})));
+  EXPECT_EQ(read_json(o.out / "manifest.json")["review"]["exported"]["L4"], facts().cp - 1);
 }
 
 TEST(Release, L3FilesAndEvaluationFilesFollowTheDatabase) {

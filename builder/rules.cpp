@@ -1,6 +1,8 @@
 #include "builder/rules.h"
 
 #include <nlohmann/json.hpp>
+#include <algorithm>
+#include <array>
 #include <cmath>
 #include <stdexcept>
 
@@ -49,9 +51,80 @@ struct Reader {
   }
 };
 
+// The fields rules-v2 adds. A v1 file states v1's behaviour by its version: it must not carry
+// them (a half-v2 file named v1 would be ambiguous), and every other version must carry all.
+void load_v2_fields(const Reader& r, const json& j, Rules& rules) {
+  static constexpr const char* kV1 = "rules-v1";
+  const json& q = j.at("cdqa");
+  static constexpr std::array<const char*, 4> kCdqaKeys = {"roadside_slot", "slot_fallback", "unanswerable_answer",
+                                                           "tier_moving_states"};
+  if (rules.version == kV1) {
+    for (const char* k : kCdqaKeys)
+      if (q.contains(k)) r.fail(std::string("cdqa.") + k, "not a rules-v1 field (name the file's version rules-v2)");
+    for (const char* k : {"views", "evaluation_decoding"})
+      if (j.contains(k)) r.fail(k, "not a rules-v1 field (name the file's version rules-v2)");
+    rules.cdqa.roadside_slot = RoadsideSlotRule::Nearest;
+    rules.cdqa.slot_fallback = false;
+    rules.cdqa.null_when_unanswerable = false;
+    rules.cdqa.tier_moving_states.clear();
+    rules.views.enabled = false;
+    rules.decoding.present = false;
+    return;
+  }
+  auto& qr = rules.cdqa;
+  const json& slot = r.at(q, "cdqa", "roadside_slot");
+  if (slot == "nearest") qr.roadside_slot = RoadsideSlotRule::Nearest;
+  else if (slot == "sha256_excluding_nearest") qr.roadside_slot = RoadsideSlotRule::HashExcludingNearest;
+  else r.fail("cdqa.roadside_slot", "expected \"sha256_excluding_nearest\" or \"nearest\"");
+  const json& fb = r.at(q, "cdqa", "slot_fallback");
+  if (!fb.is_boolean()) r.fail("cdqa.slot_fallback", "expected true or false");
+  qr.slot_fallback = fb.get<bool>();
+  const json& un = r.at(q, "cdqa", "unanswerable_answer");
+  if (un.is_null()) qr.null_when_unanswerable = true;
+  else if (un == "Unable to determine") qr.null_when_unanswerable = false;
+  else r.fail("cdqa.unanswerable_answer", "expected null or \"Unable to determine\"");
+  qr.tier_moving_states = r.strings(q, "cdqa", "tier_moving_states");
+  static constexpr std::array<const char*, 6> kStates = {"parked", "stopped_at_signal", "turning",
+                                                         "moving_slowly", "going_straight", "unknown"};
+  for (const auto& s : qr.tier_moving_states)
+    if (std::find(kStates.begin(), kStates.end(), s) == kStates.end())
+      r.fail("cdqa.tier_moving_states", "unknown motion state '" + s + "'");
+
+  const json& v = r.at(j, "", "views");
+  auto& vr = rules.views;
+  vr.enabled = true;
+  vr.pixel_budget = r.integer(v, "views", "pixel_budget");
+  vr.side_multiple = r.integer(v, "views", "side_multiple");
+  vr.line_px = r.integer(v, "views", "line_px");
+  vr.min_text_height_px = r.integer(v, "views", "min_text_height_px");
+  vr.jpeg_quality = r.integer(v, "views", "jpeg_quality");
+  if (vr.pixel_budget < 1024) r.fail("views.pixel_budget", "expected at least 1024 pixels");
+  if (vr.side_multiple < 1) r.fail("views.side_multiple", "expected a positive integer");
+  if (vr.line_px < 1) r.fail("views.line_px", "expected a positive integer");
+  if (vr.min_text_height_px < 1) r.fail("views.min_text_height_px", "expected a positive integer");
+  if (vr.jpeg_quality < 1 || vr.jpeg_quality > 100) r.fail("views.jpeg_quality", "expected 1 to 100");
+  const json& col = r.at(v, "views", "colour_bgr");
+  if (!col.is_array() || col.size() != 3) r.fail("views.colour_bgr", "expected 3 integers 0-255");
+  for (size_t i = 0; i < 3; ++i) {
+    if (!col[i].is_number_integer() || col[i].get<int>() < 0 || col[i].get<int>() > 255)
+      r.fail("views.colour_bgr", "expected 3 integers 0-255");
+    vr.colour_bgr[i] = col[i].get<int>();
+  }
+
+  const json& d = r.at(j, "", "evaluation_decoding");
+  auto& dr = rules.decoding;
+  dr.present = true;
+  dr.temperature = r.number(d, "evaluation_decoding", "temperature");
+  dr.repetition_penalty = r.number(d, "evaluation_decoding", "repetition_penalty");
+  dr.max_new_tokens = r.integer(d, "evaluation_decoding", "max_new_tokens");
+  dr.cdqa_image_pixel_budget = r.integer(d, "evaluation_decoding", "cdqa_image_pixel_budget");
+  dr.cp_image_pixel_budget = r.integer(d, "evaluation_decoding", "cp_image_pixel_budget");
+  if (dr.max_new_tokens < 1) r.fail("evaluation_decoding.max_new_tokens", "expected a positive integer");
+}
+
 }  // namespace
 
-std::filesystem::path default_rules_path() { return templates_dir() / "rules-v1.json"; }
+std::filesystem::path default_rules_path() { return templates_dir() / "rules-v2.json"; }
 
 Rules load_rules(const std::filesystem::path& path) {
   const std::string bytes = read_file_bytes(path);
@@ -66,7 +139,7 @@ Rules load_rules(const std::filesystem::path& path) {
   rules.path = path.string();
   rules.sha256 = sha256_hex(bytes);
   const json& ver = r.at(j, "", "rules_version");
-  if (!ver.is_string()) r.fail("rules_version", "expected a string such as \"rules-v1\"");
+  if (!ver.is_string()) r.fail("rules_version", "expected a string such as \"rules-v2\"");
   rules.version = ver.get<std::string>();
 
   rules.keyframe_window = r.integer(r.at(j, "", "keyframes"), "keyframes", "window_frames");
@@ -131,6 +204,7 @@ Rules load_rules(const std::filesystem::path& path) {
   qr.tier_medium_max_distance_m = r.number(q, "cdqa", "tier_medium_max_distance_m");
   qr.decision_change_max_lateral_m = r.number(q, "cdqa", "decision_change_max_lateral_m");
   qr.decision_change_path_extension_m = r.number(q, "cdqa", "decision_change_path_extension_m");
+  load_v2_fields(r, j, rules);
 
   const json& l4 = r.at(j, "", "l4");
   auto& lr = rules.l4;

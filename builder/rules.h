@@ -1,5 +1,7 @@
-// The versioned rules file (templates/rules-v1.json): every threshold of the rule layers,
-// loaded at run time and recorded with its hash in every output.
+// The versioned rules file (templates/rules-v2.json by default; rules-v1.json stays loadable):
+// every threshold of the rule layers, loaded at run time and recorded with its hash in every
+// output. What v2 changes (../shared/spec/rules-v2.md) is expressed as parameters below; a v1
+// file has none of them and gets v1's behaviour, named by its version, never by a default.
 #pragma once
 
 #include <array>
@@ -54,7 +56,23 @@ struct EvidenceRules {
   double heading_opposite_min_deg = 135.0;
 };
 
+// How O_r (= O_b) is chosen among the roadside-only candidates.
+enum class RoadsideSlotRule : unsigned char {
+  Nearest,                 // rules-v1: the nearest non-parked infra_only object (prints an answer)
+  HashExcludingNearest,    // rules-v2: smallest SHA-256("{sample_id}:{coop token}"), never the
+                           // nearest infra_only object when there are two or more candidates
+};
+
 struct CdqaRules {
+  RoadsideSlotRule roadside_slot = RoadsideSlotRule::HashExcludingNearest;
+  // A slot without a candidate falls back (source, then whole catalog) and is ineligible, rather
+  // than printing "[none]" (v1).
+  bool slot_fallback = true;
+  // An answer that cannot be computed is JSON null and not drafted (v2), or v1's
+  // "Unable to determine" for relative distance.
+  bool null_when_unanswerable = true;
+  // Motion states that count as "moving" for the evidence tier; empty: every non-parked state (v1).
+  std::vector<std::string> tier_moving_states{"going_straight", "moving_slowly", "turning"};
   double catalog_max_distance_m = 150.0;
   double query_max_distance_m = 80.0;
   double future_s = 3.0;
@@ -79,8 +97,29 @@ struct L4Rules {
   std::vector<std::string> forbidden_phrases;
 };
 
+// Annotated views: what the model is shown in CDQA evaluation (rules-v2 "Annotated views").
+struct ViewRules {
+  bool enabled = true;            // false for rules-v1 (raw images are released)
+  int64_t pixel_budget = 1048576;
+  int side_multiple = 32;
+  int line_px = 2;
+  int min_text_height_px = 16;
+  int jpeg_quality = 90;
+  std::array<int, 3> colour_bgr{0, 255, 255};  // one colour for every box
+};
+
+// rules-v2 "Evaluation decoding", carried by the CDQA bundle and the CP prompts.
+struct DecodingRules {
+  bool present = true;  // false for rules-v1
+  double temperature = 0.0;
+  double repetition_penalty = 1.0;
+  int max_new_tokens = 256;
+  int64_t cdqa_image_pixel_budget = 1048576;
+  int64_t cp_image_pixel_budget = 262144;
+};
+
 struct Rules {
-  std::string version;  // "rules-v1"
+  std::string version;  // "rules-v2", "rules-v1"
   std::string sha256;   // of the file's bytes, as recorded in provenance
   std::string path;
   int keyframe_window = 5;
@@ -88,13 +127,16 @@ struct Rules {
   PlanningRules planning;
   EvidenceRules evidence;
   CdqaRules cdqa;
+  ViewRules views;
+  DecodingRules decoding;
   L4Rules l4;
 };
 
 // Throws std::runtime_error naming the file, the field and what was expected. Every field is
-// required: a rules file that omits a threshold is an error, not a silent default.
+// required: a rules file that omits a threshold is an error, not a silent default. A file whose
+// version is "rules-v1" must not carry the v2 fields and gets v1's behaviour for them.
 Rules load_rules(const std::filesystem::path& path);
-// templates_dir()/rules-v1.json
+// templates_dir()/rules-v2.json
 std::filesystem::path default_rules_path();
 
 }  // namespace covlm

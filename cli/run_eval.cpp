@@ -1,5 +1,6 @@
 // `covlm eval cdqa|cp`: score predictions against a release the way the paper does (Section 5,
-// Appendix C); the scoring rules are in eval/ and docs/evaluation.md.
+// Appendix C); the scoring rules are in eval/ and docs/evaluation.md. `covlm eval baselines`:
+// the text-only baselines of a release's CDQA prompts (eval/cdqa_baselines.h).
 #include <CLI/CLI.hpp>
 
 #include <cstdio>
@@ -7,6 +8,7 @@
 
 #include "cli/commands.h"
 #include "eval/answer_normalize.h"
+#include "eval/cdqa_baselines.h"
 #include "eval/cdqa_eval.h"
 #include "eval/cp_eval.h"
 
@@ -50,6 +52,28 @@ int run_eval(int argc, char** argv, const char* name, const char* summary, std::
   return 0;
 }
 
+int run_baselines(int argc, char** argv) {
+  CLI::App app{"Text-only baselines on a release's CDQA prompts, scored with the release's evaluator.",
+               "covlm eval baselines"};
+  std::string release, out, format = "md";
+  app.add_option("--release", release, "release folder")->required()->check(CLI::ExistingDirectory);
+  app.add_option("--format", format, "md or json")->check(CLI::IsMember({"md", "json"}));
+  app.add_option("--out", out, "write the report here (default: stdout)");
+  CLI11_PARSE(app, argc, argv);
+  try {
+    const std::filesystem::path dir(release);
+    const auto r = eval::text_only_baselines(eval::read_text_file(dir / "cdqa_eval/prompts.jsonl"),
+                                             eval::read_text_file(dir / eval::kCdqaReferencesPath));
+    write_or_print(out, format == "json" ? eval::to_json(r).dump(2) + "\n" : eval::format_baselines_markdown(r));
+  } catch (const eval::InputError& e) {
+    std::fprintf(stderr, "covlm eval baselines: %zu problem(s) in the input:\n", e.problems.size());
+    for (size_t i = 0; i < e.problems.size() && i < 50; ++i)
+      std::fprintf(stderr, "  %s\n", eval::describe(e.problems[i]).c_str());
+    return 1;
+  }
+  return 0;
+}
+
 }  // namespace
 
 int RunEval(int argc, char** argv) {
@@ -68,7 +92,10 @@ int RunEval(int argc, char** argv) {
         eval::kCpIndexPath,
         [](const auto& r, const auto& p, const auto& o) { return eval::evaluate_cp_files(r, p, o); },
         [](const eval::CpReport& r) { return eval::format_cp_markdown(r); });
-  std::fprintf(stderr, "usage: covlm eval cdqa|cp --release DIR --pred FILE [--split val] [--format md|json] [--out FILE]\n");
+  if (which == "baselines") return run_baselines(argc - 1, argv + 1);
+  std::fprintf(stderr,
+               "usage: covlm eval cdqa|cp --release DIR --pred FILE [--split val] [--format md|json] [--out FILE]\n"
+               "       covlm eval baselines --release DIR [--format md|json] [--out FILE]\n");
   return which == "--help" || which == "-h" ? 0 : 2;
 }
 

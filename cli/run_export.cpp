@@ -29,6 +29,7 @@ int RunExport(int argc, char** argv) {
   app.add_option("--control-seed", o.control_seed, "seed of the shuffled-control assignment")->capture_default_str();
   app.add_option("--eval-split", o.eval_split, "frames of the evaluation prompts: val, train or all")
       ->check(CLI::IsMember({"val", "train", "all"}))->capture_default_str();
+  app.add_option("--threads", o.threads, "workers drawing the annotated views (0: one per core)")->capture_default_str();
   app.add_flag("--cdqa-all-frames", o.cdqa_eval_all_frames, "CDQA evaluation on every key frame, not only CP examples");
   app.add_option("--layers", layers, "L1: only the L1 files (the public loader's l1_perception/, l1_motion_refined/)");
   CLI11_PARSE(app, argc, argv);
@@ -61,6 +62,9 @@ int RunExport(int argc, char** argv) {
               r.out.string().c_str(), r.frames, r.cp_examples, r.l2, r.l3, r.l4, r.skipped_by_status, r.undrafted,
               o.include_pending ? "; pending items included and marked" : "", r.files,
               static_cast<double>(r.bytes) / 1e6, r.seconds);
+  if (r.view_images > 0)
+    std::printf("annotated views: %lld images from %lld decoded source JPEGs in %.2f s\n",
+                static_cast<long long>(r.view_images), static_cast<long long>(r.images_decoded), r.view_seconds);
   return 0;
 }
 

@@ -56,7 +56,8 @@ int RunReviewSheets(int argc, char** argv) {
   app.add_option("--out", o.out, "folder for the PNGs")->required();
   app.add_option("--spd", o.spd_root, "dataset root (default: the one recorded in the work database)");
   add_filters(app, o.filter);
-  app.add_flag("--per-frame", o.per_frame, "one sheet per frame with its 16 QA records");
+  app.add_flag("--per-frame", o.per_frame, "one sheet per frame with all its QA records");
+  app.add_flag("--raw-images", o.raw_images, "camera images with the reviewer's boxes instead of the model's annotated views");
   app.add_option("--width", o.width, "sheet width")->capture_default_str();
   app.add_option("--height", o.height, "sheet height")->capture_default_str();
   CLI11_PARSE(app, argc, argv);

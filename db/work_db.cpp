@@ -344,7 +344,7 @@ std::optional<PlanningTarget> WorkDb::plan(const std::string& sample_id) {
 }
 
 void WorkDb::replace_cdqa(const std::string& sample_id, const FrameCdqa& cdqa,
-                          const std::vector<std::string>& conditions) {
+                          const std::vector<Condition>& conditions) {
   for (const char* t : {"catalog", "cdqa_items", "eval_bundles"}) {
     Statement d(conn_, std::string("DELETE FROM ") + t + " WHERE sample_id = ?");
     d.bind(1, sample_id).run();
@@ -371,7 +371,7 @@ void WorkDb::replace_cdqa(const std::string& sample_id, const FrameCdqa& cdqa,
   Statement b(conn_, "INSERT INTO eval_bundles(sample_id, position, condition, bundle) VALUES(?,?,?,?)");
   for (size_t i = 0; i < cdqa.bundles.size() && i < conditions.size(); ++i) {
     ResetGuard g(b);
-    b.bind(1, sample_id).bind(2, static_cast<int64_t>(i)).bind(3, conditions[i]).bind(4, cdqa.bundles[i].dump()).run();
+    b.bind(1, sample_id).bind(2, static_cast<int64_t>(i)).bind(3, std::string(condition_name(conditions[i]))).bind(4, cdqa.bundles[i].dump()).run();
   }
 }
 

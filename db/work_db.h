@@ -55,7 +55,7 @@ class WorkDb {
 
   // cdqa
   void replace_cdqa(const std::string& sample_id, const FrameCdqa& cdqa,
-                    const std::vector<std::string>& conditions);
+                    const std::vector<Condition>& conditions);
   std::vector<CatalogEntry> catalog(const std::string& sample_id);
   std::vector<CdqaItem> cdqa_items(const std::string& sample_id);
   std::vector<std::pair<std::string, nlohmann::json>> bundles(const std::string& sample_id);

@@ -18,6 +18,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "builder/layers/conditions.h"
+
 namespace covlm::eval {
 
 // One bad input: where it is and what was expected there.
@@ -49,9 +51,8 @@ std::vector<JsonlRow> parse_jsonl(std::string_view text, const std::string& file
 std::string read_text_file(const std::filesystem::path& path);
 
 // The roadside-input conditions (paper §5 "Effect of roadside observations"), shared by CDQA and
-// CP, in report order.
-inline constexpr std::array<std::string_view, 4> kConditions = {"valid", "ego_only", "blank",
-                                                               "shuffled"};
+// CP, in report order: the names of the one condition table.
+inline constexpr const std::array<std::string_view, 4>& kConditions = covlm::kConditionNames;
 // "ego-only", "Ego_Only", "ego only" -> "ego_only"; nullopt if not one of the four.
 std::optional<std::string> normalize_condition(std::string_view condition);
 // Lower-cased, ' ' and '-' read as '_', trimmed of '_': how keys and ids written by models or

@@ -26,6 +26,8 @@
 #include "exports/evidence_figure.h"
 #include "exports/l1_files.h"
 #include "exports/release_controls.h"
+#include "exports/release_views.h"
+#include "eval/cdqa_baselines.h"
 
 namespace covlm::exports {
 namespace {
@@ -214,6 +216,7 @@ class ReleaseWriter {
       // A frame whose roadside frame is missing from the source has no image to give.
       if (f.roadside_present && !f.infra_image.empty())
         pool_.push_back({f.sample_id, f.split, f.sequence_id, image(f.infra_image)});
+      if (rules_.views.enabled) view_frames_.emplace(f.sample_id, view_frame(*ctx));
       ++rep_.frames;
       const bool l2 = write_l2(*ctx);
       const bool l3 = write_l3(*ctx);
@@ -349,8 +352,26 @@ class ReleaseWriter {
 
   bool write_l3(const drafts::FrameContext& ctx) {
     json records = json::array();
+    int drafted = 0;
     for (const CdqaItem& item : ctx.cdqa) {
       const std::string id = db::item_id_for(ctx.frame.sample_id, "L3", item.template_id);
+      if (is_not_drafted(item)) {
+        // rules-v2: no answer exists, so nothing was drafted or reviewed; JSON null throughout.
+        records.push_back({{"item_id", id},
+                               {"template_id", item.template_id},
+                               {"question", item.question_released},
+                               {"answer", json()},
+                               {"reason", json()},
+                               {"answer_source", item.answer_source},
+                               {"use", item.use},
+                               {"eligible", item.eligible},
+                               {"exclusion_reason", item.exclusion_reason},
+                               {"rule_fields", item.rule_fields},
+                               {"draft_status", "not_drafted"},
+                               {"review_status", json()},
+                               {"provenance", json()}});
+        continue;
+      }
       const Version* v = included(id);
       if (!v) continue;
       const json c = parse_content(v->v);
@@ -365,10 +386,13 @@ class ReleaseWriter {
                          {"eligible", item.eligible},
                          {"exclusion_reason", item.exclusion_reason},
                          {"rule_fields", item.answer_source == "rule" ? item.rule_fields : json()},
+                         {"draft_status", "drafted"},
                          {"review_status", v->status},
                          {"provenance", version_provenance(v->v)}});
+      ++drafted;
     }
-    if (records.empty()) return false;
+    // Beside included records only: a frame's file exists when a reviewed item is in it.
+    if (drafted == 0) return false;
     json j = frame_header(ctx.frame);
     json catalog = json::array();
     // One decimal, as the evaluation bundles and the drafting prompts show the catalog.
@@ -379,7 +403,7 @@ class ReleaseWriter {
                          {"distance_m", fixed(o.record->distance_m, 1)},
                          {"position", pair_json(o.record->x_lateral, o.record->y_forward, 1)}});
     j["catalog"] = std::move(catalog);
-    rep_.l3 += static_cast<int>(records.size());
+    rep_.l3 += drafted;
     j["records"] = std::move(records);
     j["provenance"] = file_provenance();
     put(std::string(kL3Dir) + "/" + ctx.frame.sample_id + ".json", j.dump(1) + "\n");
@@ -460,6 +484,86 @@ class ReleaseWriter {
             {"infra_only_critical_ids", std::move(infra_ids)}};
   }
 
+  static ViewFrame view_frame(const drafts::FrameContext& ctx) {
+    const FrameRecord& f = ctx.frame;
+    ViewFrame v{f.sample_id, f.vehicle_frame, f.infra_frame, f.ego_image,
+                f.roadside_present ? f.infra_image : std::string(), {}};
+    for (const auto& o : ctx.catalog)
+      v.objects.push_back({o.token, o.record->source, o.record->ego_label_token, o.record->infra_label_token});
+    return v;
+  }
+
+  // The annotated views of the evaluation frames and of their shuffled donors.
+  RenderedViews write_views(const std::unordered_map<std::string, const ControlAssignment*>& donor) {
+    std::map<std::string, ViewRequest> req;  // by sample id: a donor that is evaluated is drawn once
+    for (const auto& e : eval_) {
+      auto& r = req[e.frame.sample_id];
+      r.frame = &view_frames_.at(e.frame.sample_id);
+      r.ego = r.roadside = true;
+    }
+    for (const auto& [recipient, a] : donor) {
+      auto& r = req[a->donor_sample_id];
+      r.frame = &view_frames_.at(a->donor_sample_id);
+      r.roadside = true;
+    }
+    std::vector<ViewRequest> list;
+    for (const auto& [id, r] : req) list.push_back(r);
+    const fs::path root = spd_root();
+    if (root.empty())
+      throw std::runtime_error(o_.work_db.string() + ": no spd_root recorded; the annotated views need the source tree");
+    RenderedViews v = render_views(root, list, rules_.views, o_.threads,
+                                   [&](const std::string& rel, const std::string& bytes) { put(rel, bytes); });
+    rep_.view_images = v.files;
+    rep_.images_decoded = v.images_decoded;
+    rep_.view_seconds = v.seconds;
+    return v;
+  }
+
+  // The decoding settings every evaluation prompt carries (rules-v2 "Evaluation decoding").
+  json decoding(int64_t pixel_budget) const {
+    return {{"temperature", rules_.decoding.temperature},
+            {"repetition_penalty", rules_.decoding.repetition_penalty},
+            {"max_new_tokens", rules_.decoding.max_new_tokens},
+            {"image_pixel_budget", pixel_budget}};
+  }
+
+  // The roadside image and the list of images a condition's prompt shows, as the model gets
+  // them: annotated views, the blank, or the donor's annotated roadside view.
+  void annotate_row(json& b, const FrameRecord& f, const ControlAssignment* a, const RenderedViews& v) const {
+    const std::string rp = o_.release_prefix;
+    const std::string ego = rp + v.ego.at(f.sample_id);
+    b["ego_image"] = ego;
+    b["ego_source_image"] = image_json(f.ego_image);
+    json images = json::array({ego});
+    json& road = b["roadside_image"];
+    const Condition c = parse_condition_or_throw(b.value("condition", ""), f.sample_id + " bundle");
+    const auto own = v.roadside.find(f.sample_id);
+    switch (c) {
+      case Condition::Valid:
+        if (own != v.roadside.end()) {
+          road = {{"kind", "paired"}, {"path", rp + own->second}, {"source_image", image_json(f.infra_image)}};
+          images.push_back(rp + own->second);
+        } else {
+          road = {{"kind", "missing"}, {"path", json()}};  // the pair's roadside frame is not in the source
+        }
+        break;
+      case Condition::EgoOnly: road = {{"kind", "none"}}; break;
+      case Condition::Blank:
+        road = {{"kind", "blank"}, {"path", rp + v.blank.at(f.sample_id)}};
+        images.push_back(rp + v.blank.at(f.sample_id));
+        break;
+      case Condition::Shuffled:
+        road = {{"kind", "shuffled"},
+                {"path", rp + v.roadside.at(a->donor_sample_id)},
+                {"donor_sample_id", a->donor_sample_id},
+                {"source_image", a->donor_infra_image}};
+        images.push_back(rp + v.roadside.at(a->donor_sample_id));
+        break;
+    }
+    b["images"] = std::move(images);
+    b["decoding"] = decoding(rules_.decoding.cdqa_image_pixel_budget);
+  }
+
   void write_eval() {
     std::vector<ControlFrame> recipients;
     for (const auto& e : eval_)
@@ -473,6 +577,8 @@ class ReleaseWriter {
     rep_.eval_frames = static_cast<int>(eval_.size());
     put("controls/shuffled.json", shuffled_controls_json(controls).dump(1) + "\n");
 
+    const bool views = rules_.views.enabled;
+    const RenderedViews rendered = views ? write_views(donor) : RenderedViews{};
     std::string prompts, references, cp_prompts;
     for (const auto& e : eval_) {
       const FrameRecord& f = e.frame;
@@ -481,15 +587,18 @@ class ReleaseWriter {
       for (auto& [condition, bundle] : wdb_.bundles(f.sample_id)) {
         json b = std::move(bundle);
         b["split"] = f.split;
-        b["image_pixel_budget"] = kCdqaImagePixelBudget;
-        if (auto it = b.find("ego_image"); it != b.end() && it->is_string()) *it = image(it->get<std::string>());
-        json& road = b["roadside_image"];
-        const std::string kind = road.is_object() ? road.value("kind", "") : "";
-        if (kind == "shuffled") {
-          if (!a) continue;  // the split has no controls: said in the warnings and in shuffled.json
-          road = {{"kind", "shuffled"}, {"path", a->donor_infra_image}, {"donor_sample_id", a->donor_sample_id}};
-        } else if (auto p = road.find("path"); p != road.end() && p->is_string()) {
-          *p = image(p->get<std::string>());
+        b["image_pixel_budget"] = views ? rules_.decoding.cdqa_image_pixel_budget : kCdqaImagePixelBudget;
+        const Condition c = parse_condition_or_throw(condition, o_.work_db.string() + ": eval bundle of " + f.sample_id);
+        if (c == Condition::Shuffled && !a) continue;  // no controls: said in the warnings and shuffled.json
+        if (views) {
+          annotate_row(b, f, a, rendered);
+        } else {  // rules-v1: the raw camera images
+          if (auto it = b.find("ego_image"); it != b.end() && it->is_string()) *it = image(it->get<std::string>());
+          json& road = b["roadside_image"];
+          if (c == Condition::Shuffled)
+            road = {{"kind", "shuffled"}, {"path", a->donor_infra_image}, {"donor_sample_id", a->donor_sample_id}};
+          else if (auto p = road.find("path"); p != road.end() && p->is_string())
+            *p = image(p->get<std::string>());
         }
         prompts += b.dump() + "\n";
       }
@@ -519,14 +628,32 @@ class ReleaseWriter {
                            {"shuffled_infra_image", a ? json(a->donor_infra_image) : json()},
                            {"prompt", kCpPrompt},
                            {"prompt_version", kCpPromptVersion},
-                           {"image_pixel_budget", kCpImagePixelBudget},
-                           {"max_new_tokens", kCpMaxNewTokens}}
+                           {"image_pixel_budget", views ? rules_.decoding.cp_image_pixel_budget : kCpImagePixelBudget},
+                           {"max_new_tokens", views ? rules_.decoding.max_new_tokens : kCpMaxNewTokens},
+                           {"decoding", views ? decoding(rules_.decoding.cp_image_pixel_budget) : json()}}
                           .dump() +
                       "\n";
     }
     put("cdqa_eval/prompts.jsonl", prompts);
     put("cdqa_eval/references.jsonl", references);
+    write_validity(prompts, references);
     put("cp_eval/prompts.jsonl", cp_prompts);
+  }
+
+  // stats/cdqa_validity.json: what text-only strategies score on this release's own prompts and
+  // references, with its own scorer (eval/cdqa_baselines.h).
+  void write_validity(const std::string& prompts, const std::string& references) {
+    json j;
+    try {
+      j = eval::to_json(eval::text_only_baselines(prompts, references));
+    } catch (const eval::InputError& e) {  // no eligible reference: nothing to score
+      j = {{"passed", json()}, {"not_scored", e.what()}};
+    }
+    validity_summary_ = {{"file", "stats/cdqa_validity.json"},
+                         {"max_roadside_task_pct", j.value("max_roadside_task_pct", json())},
+                         {"max_overall_gain_absent_pp", j.value("max_overall_gain_absent_pp", json())},
+                         {"passed", j.value("passed", json())}};
+    put("stats/cdqa_validity.json", j.dump(1) + "\n");
   }
 
   void write_templates() {
@@ -565,6 +692,7 @@ class ReleaseWriter {
                     {"consistency_checks", std::move(jc)},
                     {"rule_answer_check", {{"passed", rule_answer.first}, {"checked", rule_answer.second}}},
                     {"manual_inspection", inspected},
+                    {"cdqa_text_only_baselines", validity_summary_},
                     {"include_pending", o_.include_pending}};
     put("stats/validation.json", j.dump(1) + "\n");
     // The evidence-statistics figure (paper, Appendix A "Object-source distribution").
@@ -671,6 +799,8 @@ class ReleaseWriter {
   std::vector<const Version*> exported_;
   std::vector<EvalFrame> eval_;
   std::vector<ControlFrame> pool_;
+  std::map<std::string, ViewFrame> view_frames_;
+  json validity_summary_;  // every key frame: donors come from whole splits
   std::map<std::string, std::pair<std::string, int64_t>>
       hashed_;  // release path -> sha256, size  // every key frame: the shuffled controls cover whole splits
   std::map<std::string, int> cp_per_split_;

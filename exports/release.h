@@ -28,9 +28,12 @@
 //                                      infra_only_critical_ids
 //   splits/train.txt, splits/val.txt  every key frame's sample id, sorted, one per line
 //   cdqa_eval/prompts.jsonl           one row per (evaluation frame, condition): the stored bundle
-//                                      (catalog with neutral tokens, the seven tasks) with `split`
-//                                      and `image_pixel_budget`; the shuffled condition's
-//                                      roadside_image is {kind: shuffled, path, donor_sample_id}
+//                                      (catalog with neutral tokens, the seven tasks) with `split`,
+//                                      `image_pixel_budget`, `decoding` and `images` (exactly the
+//                                      files the condition shows, in order); roadside_image is
+//                                      {kind: paired|none|blank|shuffled, path, donor_sample_id?}
+//   cdqa_eval/images/                 the annotated views (release_views.h): {sample}.ego.jpg,
+//                                      {sample}.roadside.jpg, blank_{W}x{H}.jpg
 //   cdqa_eval/references.jsonl        one row per (evaluation frame, task): {sample_id, split, task,
 //                                      kind, template_id, answer, options?, eligible, exclusion_reason}
 //   cp_eval/prompts.jsonl             one row per CP example of the evaluation split: {sample_id,
@@ -114,6 +117,7 @@ struct ReleaseOptions {
   // (the review decisions of issue 5 plug in here).
   std::function<std::string(const db::ItemVersion&)> review_status;
   bool force = false;  // replace an existing `out` (only after the new release is complete)
+  int threads = 2;     // drawing the annotated views (0: one per hardware thread)
   // Where the files the database was built with are; each is checked against the hash the
   // database recorded. Empty: templates_dir(), and the rules / prompts files named by version.
   fs::path templates_dir, rules_file, prompts_file;
@@ -129,6 +133,9 @@ struct ReleaseReport {
   int files = 0;                      // in the manifest, plus the manifest
   int64_t bytes = 0;                  // likewise
   double seconds = 0;
+  int64_t view_images = 0;     // annotated views and blanks written (rules-v2)
+  int64_t images_decoded = 0;  // source JPEGs decoded for them: each once
+  double view_seconds = 0;
   int skipped_by_status = 0;  // current versions left out by their review status
   int undrafted = 0;          // items without any version
   std::vector<std::string> warnings;

@@ -11,6 +11,12 @@ const Rules& rules() {
   static const Rules r = load_rules(default_rules_path());
   return r;
 }
+// The tests below that state v1's slot and fallback answers run on the v1 file, which stays
+// loadable; rules-v2's changes are tested in cdqa_v2_test.cpp.
+const Rules& rules_v1() {
+  static const Rules r = load_rules(templates_dir() / "rules-v1.json");
+  return r;
+}
 const TemplateSet& templates() {
   static const TemplateSet t = load_templates(templates_dir());
   return t;
@@ -58,7 +64,11 @@ TEST(Templates, CatalogHasThePapersShape) {
   const auto& t = templates();
   EXPECT_EQ(t.templates.size(), 16u);
   EXPECT_EQ(t.tasks.size(), 7u);
-  EXPECT_EQ(t.conditions, (std::vector<std::string>{"valid", "ego_only", "blank", "shuffled"}));
+  EXPECT_EQ(t.conditions, (std::vector<Condition>{Condition::Valid, Condition::EgoOnly, Condition::Blank,
+                                                  Condition::Shuffled}));
+  EXPECT_EQ(t.rule_computed_count(), kPaperCatalog.rule_computed);
+  EXPECT_EQ(t.scored_count(), kPaperCatalog.scored);
+  EXPECT_EQ(t.diagnostic_count(), kPaperCatalog.diagnostic);
   EXPECT_EQ(t.templates_sha256.size(), 64u);
 }
 
@@ -86,7 +96,7 @@ TEST(Cdqa, RuleAnswersForAFrame) {
       obj(2, SourceView::InfraOnly, 1.5, 25, MotionState::MovingSlowly, 25.5),    // O3 = O_b, same
       obj(3, SourceView::InfraOnly, -30, 40, MotionState::GoingStraight),         // O4
   };
-  const auto f = build_frame_cdqa(frame(), objs, straight_plan(8), templates(), rules());
+  const auto f = build_frame_cdqa(frame(), objs, straight_plan(8), templates(), rules_v1());
   ASSERT_EQ(f.items.size(), 16u);
   EXPECT_EQ(item(f, "relative_distance_1").rule_answer, "Closer");
   EXPECT_EQ(item(f, "relative_distance_1").question_neutral,
@@ -111,7 +121,7 @@ TEST(Cdqa, RuleAnswersForAFrame) {
 
 TEST(Cdqa, FrameWithoutRoadsideOnlyObjects) {
   std::vector<ObjectRecord> objs = {obj(0, SourceView::Both, 0, 12, MotionState::GoingStraight)};
-  const auto f = build_frame_cdqa(frame(), objs, PlanningTarget{}, templates(), rules());
+  const auto f = build_frame_cdqa(frame(), objs, PlanningTarget{}, templates(), rules_v1());
   EXPECT_EQ(item(f, "roadside_only_identities").rule_answer, nlohmann::json::array());
   EXPECT_EQ(item(f, "nearest_roadside_distance").rule_answer, "N/A");
   EXPECT_EQ(item(f, "scene_evidence_tier").rule_answer, "Low");

@@ -177,7 +177,7 @@ TEST(Release, WithEveryItemPendingOnlyTheRuleComputedFilesAreWritten) {
   for (const char* d : {"l2_scene_v1", "l3_vlm_qa_v1", "l4_cot_v1"}) EXPECT_FALSE(fs::exists(o.out / d)) << d;
   for (const char* f : {"index.jsonl", "splits/train.txt", "splits/val.txt", "cdqa_eval/prompts.jsonl",
                         "cdqa_eval/references.jsonl", "cp_eval/prompts.jsonl", "controls/shuffled.json",
-                        "stats/validation.json", "manifest.json", "templates/rules-v1.json"})
+                        "stats/validation.json", "manifest.json", "templates/rules-v2.json"})
     EXPECT_TRUE(fs::is_regular_file(o.out / f)) << f;
   EXPECT_EQ(std::distance(fs::directory_iterator(o.out / "l1_perception"), fs::directory_iterator()), r.frames);
 
@@ -391,7 +391,9 @@ TEST(Release, L3FilesAndEvaluationFilesFollowTheDatabase) {
   EXPECT_EQ(prompts.size(), static_cast<size_t>(3 * val_cp));
   for (const auto& p : prompts) {
     EXPECT_NE(p["condition"], "shuffled");
-    EXPECT_EQ(p["ego_image"].get<std::string>().rfind(o.dataset_prefix, 0), 0u);
+    // rules-v2: the annotated view in the release; the raw image behind the dataset prefix.
+    EXPECT_EQ(p["ego_image"].get<std::string>().rfind(o.release_prefix + "cdqa_eval/images/", 0), 0u);
+    EXPECT_EQ(p["ego_source_image"].get<std::string>().rfind(o.dataset_prefix, 0), 0u);
     EXPECT_EQ(p["tasks"].size(), 7u);
   }
   const auto cp = read_jsonl(o.out / "cp_eval/prompts.jsonl");
@@ -421,7 +423,7 @@ TEST(Release, L3FilesAndEvaluationFilesFollowTheDatabase) {
   EXPECT_EQ(v["consistency_checks"]["future_exclusion"]["passed"], r.l2 + r.l3 + r.l4);
   // The templates copies are the files the database recorded.
   const auto meta = w.all_meta();
-  EXPECT_EQ(sha256_file_hex(o.out / "templates/rules-v1.json"), meta.at("rules_sha256"));
+  EXPECT_EQ(sha256_file_hex(o.out / "templates/rules-v2.json"), meta.at("rules_sha256"));
   EXPECT_EQ(sha256_file_hex(o.out / "templates/cdqa-eval-bundle-v1.json"), meta.at("eval_bundle_sha256"));
   EXPECT_EQ(sha256_file_hex(o.out / "templates/draft-prompts-v1.json"), meta.at("prompts_sha256"));
 }
@@ -458,13 +460,19 @@ TEST(Release, ShuffledControlsComeFromAnotherSequenceOfTheSameSplitAndNeverRepea
   EXPECT_GT(r.eval_frames, 0);
   // With train evaluated, its shuffled prompts carry the donors' images.
   EXPECT_EQ(r.controls, r.eval_frames);
-  std::map<std::string, std::string> donor_of;
-  for (const auto& a : c["assignments"]) donor_of[a["sample_id"]] = a["donor_infra_image"];
+  std::map<std::string, std::string> donor_of, donor_sample;
+  for (const auto& a : c["assignments"]) {
+    donor_of[a["sample_id"]] = a["donor_infra_image"];
+    donor_sample[a["sample_id"]] = a["donor_sample_id"];
+  }
   int shuffled = 0;
   for (const auto& p : read_jsonl(o.out / "cdqa_eval/prompts.jsonl"))
     if (p["condition"] == "shuffled") {
       ++shuffled;
-      EXPECT_EQ(p["roadside_image"]["path"], donor_of.at(p["sample_id"]));
+      // rules-v2: the donor's annotated roadside view; its raw image is the donor's.
+      EXPECT_EQ(p["roadside_image"]["source_image"], donor_of.at(p["sample_id"]));
+      EXPECT_EQ(p["roadside_image"]["path"],
+                o.release_prefix + "cdqa_eval/images/" + donor_sample.at(p["sample_id"]) + ".roadside.jpg");
     }
   EXPECT_EQ(shuffled, r.eval_frames);
 
@@ -593,7 +601,7 @@ TEST(Release, TheManifestListsEveryOtherFileWithItsHash) {
   const json& p = m["provenance"];
   db::WorkDb w(work_db());
   EXPECT_EQ(p["files_used"]["rules"]["sha256"], w.meta("rules_sha256").value());
-  EXPECT_EQ(p["files_used"]["rules"]["version"], "rules-v1");
+  EXPECT_EQ(p["files_used"]["rules"]["version"], "rules-v2");
   EXPECT_EQ(p["files_used"]["cdqa_templates"]["sha256"], w.meta("templates_sha256").value());
   EXPECT_EQ(p["files_used"]["draft_prompts"]["version"], w.meta("prompts_version").value());
   EXPECT_EQ(p["drafters"], json::array({"offline"}));

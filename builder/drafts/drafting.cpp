@@ -50,13 +50,16 @@ bool wants(const DraftOptions& o, const char* layer) {
   return std::find(o.layers.begin(), o.layers.end(), layer) != o.layers.end();
 }
 
-// The items of a frame: L2, the 16 L3 records, and L4 for a CP example.
+// The items of a frame: L2, the L3 records (those with an answer to draft), and L4 for a CP
+// example.
 std::vector<db::Item> items_of(const FrameRecord& f, const std::vector<CdqaItem>& cdqa, bool cp_example) {
   std::vector<db::Item> out;
   const std::string& s = f.sample_id;
   out.push_back({db::item_id_for(s, "L2"), "L2", s, "", 0});
   for (size_t i = 0; i < cdqa.size(); ++i)
-    out.push_back({db::item_id_for(s, "L3", cdqa[i].template_id), "L3", s, cdqa[i].template_id, static_cast<int>(i)});
+    // A rule answer that does not exist leaves nothing to hold a draft to: not an item.
+    if (!is_not_drafted(cdqa[i]))
+      out.push_back({db::item_id_for(s, "L3", cdqa[i].template_id), "L3", s, cdqa[i].template_id, static_cast<int>(i)});
   if (cp_example) out.push_back({db::item_id_for(s, "L4"), "L4", s, "", 0});
   return out;
 }

@@ -1,6 +1,8 @@
-// L3 CDQA instantiation (paper §3 "L2-L3", Appendix B; rules-v1 "L3 (CDQA)"): the frame's object
-// catalog with camera-neutral tokens, all 16 questions, the eight rule-computed answers, the
-// eligibility of each scored pair, and the seven-question evaluation bundle per condition.
+// L3 CDQA instantiation (paper §3 "L2-L3", Appendix B; rules-v1 "L3 (CDQA)" with the slots,
+// fallbacks, null answers and evidence tier of rules-v2): the frame's object catalog with
+// camera-neutral tokens, every template's question, the rule-computed answers (one function per
+// template in one table), the eligibility of each scored pair, and the evaluation bundle per
+// condition.
 #pragma once
 
 #include <optional>
@@ -31,7 +33,8 @@ struct CdqaItem {
   std::string question_released;    // with [E#]/[I#]
   std::string question_neutral;     // with [O#]
   std::vector<std::string> slot_tokens;  // neutral tokens filling the template's slots ("" if none)
-  nlohmann::json rule_answer;       // null for drafted templates
+  nlohmann::json rule_answer;       // null for drafted templates, and (rules-v2) for a rule answer
+                                    // that cannot be computed: such an item is never drafted
   nlohmann::json rule_fields;       // the facts the answer follows from
   bool eligible = true;             // scored and diagnostic items only; others true
   std::string exclusion_reason;     // why not eligible
@@ -47,6 +50,16 @@ struct FrameCdqa {
 FrameCdqa build_frame_cdqa(const FrameRecord& frame, const std::vector<ObjectRecord>& objects,
                            const PlanningTarget& plan, const TemplateSet& templates,
                            const Rules& rules);
+
+// Whether the rule-answer table has a function for this template (load_templates() requires one
+// for every rule-computed template).
+bool has_rule_answer(std::string_view template_id);
+
+// A rule-computed item whose answer does not exist (rules-v2 "Answers that do not exist"): it is
+// released with a null answer, `draft_status: not_drafted`, and is neither drafted nor reviewed.
+inline bool is_not_drafted(const CdqaItem& item) {
+  return item.answer_source == "rule" && item.rule_answer.is_null();
+}
 
 // "Closer" / "Farther" / "Roughly the same" from d0 and d3 (rules-v1 margin).
 std::string relative_distance_answer(double d0, double d3, const CdqaRules& r);

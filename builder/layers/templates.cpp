@@ -1,8 +1,10 @@
 #include "builder/layers/templates.h"
 
+#include <algorithm>
 #include <nlohmann/json.hpp>
 #include <stdexcept>
 
+#include "builder/layers/cdqa.h"
 #include "builder/util/sha256.h"
 
 namespace covlm {
@@ -55,6 +57,16 @@ const CdqaTemplate* TemplateSet::find(const std::string& id) const {
   return nullptr;
 }
 
+int TemplateSet::rule_computed_count() const {
+  return static_cast<int>(std::count_if(templates.begin(), templates.end(), [](const auto& t) { return t.rule_computed(); }));
+}
+int TemplateSet::scored_count() const {
+  return static_cast<int>(std::count_if(templates.begin(), templates.end(), [](const auto& t) { return t.scored(); }));
+}
+int TemplateSet::diagnostic_count() const {
+  return static_cast<int>(std::count_if(templates.begin(), templates.end(), [](const auto& t) { return t.diagnostic(); }));
+}
+
 TemplateSet load_templates(const std::filesystem::path& dir) {
   TemplateSet set;
   const auto tpath = dir / "cdqa-templates-v1.json";
@@ -85,15 +97,23 @@ TemplateSet load_templates(const std::filesystem::path& dir) {
       throw std::runtime_error(tf + ": field '" + w + ".use': expected scored, diagnostic or unscored");
     if (c.answer_source != "rule" && c.answer_source != "drafted")
       throw std::runtime_error(tf + ": field '" + w + ".answer_source': expected rule or drafted");
+    if (c.rule_computed() && !has_rule_answer(c.id))
+      throw std::runtime_error(tf + ": field '" + w + ".answer_source': template '" + c.id +
+                               "' is rule-computed but the toolkit has no rule answer for it");
     rule += c.rule_computed();
     scored += c.scored();
     diag += c.diagnostic();
     set.templates.push_back(std::move(c));
   }
-  if (set.templates.size() != 16 || rule != 8 || scored != 5 || diag != 2)
-    throw std::runtime_error(tf + ": expected 16 templates with 8 rule-computed, 5 scored and 2 "
-                             "diagnostic (the paper's catalog)");
-  set.conditions = strs(b, bf, "", "conditions");
+  const CatalogShape& p = kPaperCatalog;
+  if (static_cast<int>(set.templates.size()) != p.templates || rule != p.rule_computed || scored != p.scored ||
+      diag != p.diagnostic)
+    throw std::runtime_error(tf + ": expected " + std::to_string(p.templates) + " templates with " +
+                             std::to_string(p.rule_computed) + " rule-computed, " + std::to_string(p.scored) +
+                             " scored and " + std::to_string(p.diagnostic) + " diagnostic (the paper's catalog)");
+  const auto names = strs(b, bf, "", "conditions");
+  for (size_t i = 0; i < names.size(); ++i)
+    set.conditions.push_back(parse_condition_or_throw(names[i], bf + ": field 'conditions[" + std::to_string(i) + "]'"));
   set.grounding_rule = str(b, bf, "", "grounding_rule");
   set.response_rule = str(b, bf, "", "response_rule");
   if (!b.contains("tasks") || !b["tasks"].is_array())
@@ -114,8 +134,9 @@ TemplateSet load_templates(const std::filesystem::path& dir) {
       throw std::runtime_error(bf + ": field '" + w + ".template': no template '" + k.template_id + "'");
     set.tasks.push_back(std::move(k));
   }
-  if (set.tasks.size() != 7)
-    throw std::runtime_error(bf + ": expected 7 tasks (5 objective, 2 diagnostic)");
+  if (static_cast<int>(set.tasks.size()) != p.tasks)
+    throw std::runtime_error(bf + ": expected " + std::to_string(p.tasks) + " tasks (" + std::to_string(p.scored) +
+                             " objective, " + std::to_string(p.diagnostic) + " diagnostic)");
   return set;
 }
 

@@ -7,6 +7,8 @@
 #include <string>
 #include <vector>
 
+#include "builder/layers/conditions.h"
+
 namespace covlm {
 
 struct CdqaTemplate {
@@ -29,15 +31,27 @@ struct TemplateSet {
   std::string bundle_version, bundle_sha256;
   std::vector<CdqaTemplate> templates;  // catalog order
   std::vector<EvalTask> tasks;          // bundle order
-  std::vector<std::string> conditions;  // valid, ego_only, blank, shuffled
+  std::vector<Condition> conditions;    // valid, ego_only, blank, shuffled
   std::string grounding_rule, response_rule;
 
   const CdqaTemplate* find(const std::string& id) const;
+  // Counts read from the loaded files (no module re-spells the paper's 16 / 8 / 5 / 2 / 7).
+  int rule_computed_count() const;
+  int scored_count() const;
+  int diagnostic_count() const;
 };
 
+// The paper's catalog (Appendix B): the one place its shape is stated; load_templates() checks a
+// templates file against it.
+struct CatalogShape {
+  int templates = 16, rule_computed = 8, scored = 5, diagnostic = 2, tasks = 7;
+};
+inline constexpr CatalogShape kPaperCatalog{};
+
 // Reads dir/cdqa-templates-v1.json and dir/cdqa-eval-bundle-v1.json; throws naming the file and
-// field on bad input, and checks the catalog's invariants (16 templates, 8 rule-computed, 5
-// scored, 2 diagnostics, every eval task naming a template).
+// field on bad input, and checks the catalog's invariants (kPaperCatalog, every eval task naming
+// a template, every rule-computed template having a rule-answer function, every condition one
+// of the four).
 TemplateSet load_templates(const std::filesystem::path& dir);
 
 }  // namespace covlm

@@ -1,5 +1,7 @@
 #include "review/sheet/sheet_source.h"
 
+#include "builder/layers/annotated_views.h"
+
 #include <algorithm>
 #include <cstdlib>
 #include <chrono>
@@ -97,6 +99,28 @@ cv::Mat decode_image(const fs::path& file, std::vector<std::string>& problems, u
   return m;
 }
 
+// The views the model is shown, drawn from the images already decoded. A missing calibration or
+// label file is a problem line: the sheet then shows the raw images with boxes.
+void add_annotated_views(FrameSheetInputs& in, const fs::path& spd_root, const FrameRecord& fr, const Rules* rules) {
+  if (!rules || !rules->views.enabled || in.ego.empty()) return;
+  std::vector<views::ViewObject> objects;
+  for (const auto& o : in.context->catalog)
+    objects.push_back({o.token, o.record->source, o.record->ego_label_token, o.record->infra_label_token});
+  try {
+    const auto ego = views::read_side_files(spd_root, true, fr.vehicle_frame);
+    in.ego_view = views::draw_annotated_view(in.ego, views::view_boxes(objects, ego, true, in.ego.size()), rules->views);
+    if (!in.roadside.empty()) {
+      const auto road = views::read_side_files(spd_root, false, fr.infra_frame);
+      in.roadside_view =
+          views::draw_annotated_view(in.roadside, views::view_boxes(objects, road, false, in.roadside.size()), rules->views);
+    }
+  } catch (const std::exception& e) {
+    in.ego_view.release();
+    in.roadside_view.release();
+    in.problems.push_back(std::string("annotated views: ") + e.what());
+  }
+}
+
 // Rule answers name objects by their neutral tokens (O#); the sheet shows released ids.
 json to_released(const drafts::FrameContext& ctx, const json& v) {
   if (v.is_string()) {
@@ -151,7 +175,11 @@ struct IdList {
   }
 };
 
-void add_boxes(SheetData& d, const FrameSheetInputs& in, const std::vector<std::string>& ids) {
+// The annotated views carry their tokens already; boxes are drawn on the raw images only.
+bool shows_views(const FrameSheetInputs& in, bool raw) { return !raw && !in.ego_view.empty(); }
+
+void add_boxes(SheetData& d, const FrameSheetInputs& in, const std::vector<std::string>& ids, bool raw) {
+  if (shows_views(in, raw)) return;
   for (const std::string& id : ids) {
     const auto* o = in.context->by_id(id);
     if (!o || !o->record) continue;
@@ -171,11 +199,12 @@ void add_boxes(SheetData& d, const FrameSheetInputs& in, const std::vector<std::
   }
 }
 
-void fill_frame_parts(SheetData& d, const FrameSheetInputs& in) {
-  d.ego.bgr = in.ego;
-  d.ego.key = in.ego_key;
-  d.roadside.bgr = in.roadside;
-  d.roadside.key = in.roadside_key;
+void fill_frame_parts(SheetData& d, const FrameSheetInputs& in, bool raw) {
+  const bool views = shows_views(in, raw);
+  d.ego.bgr = views ? in.ego_view : in.ego;
+  d.ego.key = views ? in.ego_key + "#annotated" : in.ego_key;
+  d.roadside.bgr = views && !in.roadside_view.empty() ? in.roadside_view : in.roadside;
+  d.roadside.key = views && !in.roadside_view.empty() ? in.roadside_key + "#annotated" : in.roadside_key;
   for (const auto& o : in.context->catalog) {
     const auto source = box_source(o.record->source);
     d.objects.push_back({o.id, o.record->category, o.record->distance_m, o.record->position_bin,
@@ -415,6 +444,7 @@ const FrameSheetInputs& FrameSheetCache::frame(db::WorkDb& db, const fs::path& s
   } else {
     in->problems.push_back("the pair has no roadside frame");
   }
+  add_annotated_views(*in, spd_root, fr, rules());
   ++frames_loaded_;
   entries_.emplace_front(sample_id, std::move(in));
   while (entries_.size() > capacity_) entries_.pop_back();
@@ -436,7 +466,7 @@ SheetData sheet_for_item(FrameSheetCache& cache, db::WorkDb& db, const fs::path&
   d.footer = footer;
   const FrameSheetInputs& in = cache.frame(db, spd_root, st.sample_id);
   const drafts::FrameContext& ctx = *in.context;
-  fill_frame_parts(d, in);
+  fill_frame_parts(d, in, cache.raw_images());
 
   const auto v = db::current_version(db.conn(), st.item_id);
   d.layer = st.layer + (v ? ", version " + std::to_string(v->version_no) : ", no version");
@@ -516,7 +546,7 @@ SheetData sheet_for_item(FrameSheetCache& cache, db::WorkDb& db, const fs::path&
     add_checks(d, *v);
   }
   for (const auto& p : in.problems) d.fields.push_back({"missing input", p});
-  add_boxes(d, in, ids);
+  add_boxes(d, in, ids, cache.raw_images());
   return d;
 }
 
@@ -534,7 +564,7 @@ SheetData sheet_for_frame(FrameSheetCache& cache, db::WorkDb& db, const fs::path
   d.footer = footer;
   const FrameSheetInputs& in = cache.frame(db, spd_root, sample_id);
   const drafts::FrameContext& ctx = *in.context;
-  fill_frame_parts(d, in);
+  fill_frame_parts(d, in, cache.raw_images());
 
   IdList ids;
   std::map<std::string, int> by_status;
@@ -577,7 +607,7 @@ SheetData sheet_for_frame(FrameSheetCache& cache, db::WorkDb& db, const fs::path
   d.layer = "L3, " + std::to_string(records) + " QA records";
   d.status = joined(counts, ", ");
   for (const auto& p : in.problems) d.fields.push_back({"missing input", p});
-  add_boxes(d, in, ids.ids);
+  add_boxes(d, in, ids.ids, cache.raw_images());
   return d;
 }
 
@@ -613,6 +643,7 @@ SheetsReport render_review_sheets(const SheetsOptions& o) {
   OffscreenRenderer renderer(ro);
   AtomicPngWriter writer(o.png_threads);
   FrameSheetCache cache(2);
+  cache.show_raw_images(o.raw_images);
   SheetsReport rep;
   std::set<std::string> frames;
 

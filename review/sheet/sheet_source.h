@@ -31,6 +31,9 @@ namespace covlm::review {
 struct FrameSheetInputs {
   std::unique_ptr<drafts::FrameContext> context;
   cv::Mat ego, roadside;                       // empty when the file is missing or unreadable
+  // The annotated views the model is shown in CDQA evaluation (builder/layers/annotated_views.h,
+  // the release's drawing); empty when the rules draw none or an input is missing.
+  cv::Mat ego_view, roadside_view;
   std::string ego_key, roadside_key;           // texture-cache keys: the image paths
   std::map<std::string, cv::Rect2f> ego_boxes, roadside_boxes;  // label token -> 2d_box
   std::vector<std::string> problems;           // files that could not be read, for the sheet
@@ -50,6 +53,11 @@ class FrameSheetCache {
   // cannot be read (the sheet then lists no critical objects rather than failing).
   const Rules* rules();
 
+  // Sheets show the annotated views (what the model saw) unless raw images are asked for; then
+  // the camera images with the reviewer's boxes (released ids, colours by source).
+  void show_raw_images(bool raw) { raw_images_ = raw; }
+  bool raw_images() const { return raw_images_; }
+
   uint64_t images_decoded() const { return images_decoded_; }  // image files decoded
   uint64_t frames_loaded() const { return frames_loaded_; }    // cache misses
   void clear();
@@ -61,6 +69,7 @@ class FrameSheetCache {
   std::map<std::string, FrameRecord> frames_;  // sample id -> frame, read once per database
   std::optional<std::optional<Rules>> rules_;  // outer: tried; inner: loaded
   uint64_t images_decoded_ = 0, frames_loaded_ = 0;
+  bool raw_images_ = false;
 };
 
 // The sheet of one item. `status` is the item's review status line as item_statuses gives it;
@@ -89,6 +98,7 @@ struct SheetsOptions {
   std::filesystem::path out;       // created if missing
   db::StatusFilter filter;
   bool per_frame = false;  // one sheet per frame with all its QA records, named by sample id
+  bool raw_images = false;  // the camera images with boxes instead of the model's annotated views
   int width = 1600, height = 900;
   // Per-frame sheets hold 16 records: drawn this tall (0: `height`) so the records fit.
   int frame_sheet_height = 2400;

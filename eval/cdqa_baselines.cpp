@@ -1,0 +1,327 @@
+#include "eval/cdqa_baselines.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <functional>
+#include <limits>
+#include <map>
+#include <regex>
+
+namespace covlm::eval {
+namespace {
+
+using json = nlohmann::json;
+
+struct CatalogObject {
+  std::string token;
+  double x = 0, y = 0, d = 0;
+};
+
+// What a text-only reader can take from one prompt row.
+struct PromptView {
+  std::string sample_id, condition;
+  std::vector<CatalogObject> catalog;  // as printed, nearest first
+  const CatalogObject* o_e = nullptr;  // the ego-view question's token
+  const CatalogObject* o_r = nullptr;  // the roadside-view question's token
+  std::map<std::string, std::vector<std::string>> options;  // task -> option texts ("Closer")
+};
+
+std::string option_text(const std::string& o) {
+  // "A. Closer" -> "Closer"; "Yes" stays.
+  if (o.size() > 3 && o[1] == '.' && o[2] == ' ') return o.substr(3);
+  return o;
+}
+
+const CatalogObject* token_in(const std::string& question, const std::vector<CatalogObject>& cat) {
+  static const std::regex re(R"(\[(O[0-9]+)\])");
+  std::smatch m;
+  if (!std::regex_search(question, m, re)) return nullptr;
+  for (const auto& o : cat)
+    if (o.token == m[1].str()) return &o;
+  return nullptr;
+}
+
+std::vector<PromptView> read_prompts(std::string_view text) {
+  std::vector<InputProblem> problems;
+  const auto rows = parse_jsonl(text, "cdqa_eval/prompts.jsonl", problems);
+  if (!problems.empty()) throw InputError(problems);
+  std::vector<PromptView> out;
+  out.reserve(rows.size());
+  for (const auto& r : rows) {
+    const json& j = r.value;
+    PromptView p;
+    p.sample_id = j.value("sample_id", "");
+    p.condition = j.value("condition", "");
+    if (p.sample_id.empty() || !parse_condition(p.condition) || !j.contains("catalog") || !j.contains("tasks"))
+      throw InputError({{"cdqa_eval/prompts.jsonl", r.line, "sample_id/condition/catalog/tasks",
+                         "a prompt row with a sample id, one of the four conditions, a catalog and tasks"}});
+    for (const auto& c : j["catalog"]) {
+      CatalogObject o;
+      o.token = c.value("token", "");
+      if (c.contains("position") && c["position"].is_array() && c["position"].size() == 2) {
+        o.x = c["position"][0].get<double>();
+        o.y = c["position"][1].get<double>();
+      }
+      o.d = c.value("distance_m", 0.0);
+      p.catalog.push_back(std::move(o));
+    }
+    for (const auto& t : j["tasks"]) {
+      const std::string id = t.value("id", "");
+      if (t.contains("options"))
+        for (const auto& o : t["options"]) p.options[id].push_back(option_text(o.get<std::string>()));
+      if (id == "ego_view_prediction") p.o_e = token_in(t.value("question", ""), p.catalog);
+      if (id == "roadside_view_prediction") p.o_r = token_in(t.value("question", ""), p.catalog);
+    }
+    out.push_back(std::move(p));
+  }
+  return out;
+}
+
+std::string distance_text(double d) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.1f m", d);
+  return buf;
+}
+
+using AnswerFn = std::function<json(const PromptView&)>;
+struct Rule {
+  std::string task, name;
+  AnswerFn answer;
+  bool constant = false;
+};
+
+// Closer / Farther / Roughly the same from where an object is printed.
+json relative_rule(const CatalogObject* o, int variant) {
+  if (!o) return "Unable to determine";
+  switch (variant) {
+    case 0: return o->y > 0 ? "Closer" : "Farther";                                  // ahead: approaching
+    case 1: return std::abs(o->x) < 3.5 && o->y > 0 ? "Closer" : "Farther";        // in the ego's lane
+    case 2: return o->d > 40 ? "Roughly the same" : (o->y > 0 ? "Closer" : "Farther");  // far: little change
+    default: return o->y > 0 ? "Farther" : "Closer";                                // moving away ahead
+  }
+}
+
+std::vector<Rule> rules_for(const std::vector<PromptView>& prompts) {
+  std::vector<Rule> rules;
+  // Constants: every option seen in the prompts, [] and N/A.
+  std::map<std::string, std::vector<std::string>> opts;
+  for (const auto& p : prompts)
+    for (const auto& [task, o] : p.options)
+      for (const auto& x : o)
+        if (std::find(opts[task].begin(), opts[task].end(), x) == opts[task].end()) opts[task].push_back(x);
+  for (const auto& [task, o] : opts)
+    for (const auto& x : o) rules.push_back({task, "constant " + x, [x](const PromptView&) { return json(x); }, true});
+  rules.push_back({"roadside_only_objects", "constant []", [](const PromptView&) { return json::array(); }, true});
+  rules.push_back({"nearest_roadside_distance", "constant N/A", [](const PromptView&) { return json("N/A"); }, true});
+
+  // Catalog heuristics.
+  const char* rel_names[] = {"ahead -> Closer", "in lane ahead -> Closer", "far -> same, ahead -> Closer",
+                             "ahead -> Farther"};
+  for (int v = 0; v < 4; ++v) {
+    rules.push_back({"ego_view_prediction", std::string("O_e ") + rel_names[v],
+                     [v](const PromptView& p) { return relative_rule(p.o_e, v); }});
+    rules.push_back({"roadside_view_prediction", std::string("O_r ") + rel_names[v],
+                     [v](const PromptView& p) { return relative_rule(p.o_r, v); }});
+  }
+  auto in_lane_ahead = [](const PromptView& p, double max_y) {
+    for (const auto& o : p.catalog)
+      if (std::abs(o.x) < 2.0 && o.y > 0 && o.y < max_y) return true;
+    return false;
+  };
+  rules.push_back({"maneuver_qa", "object in lane within 15 m -> Slow down", [=](const PromptView& p) {
+                     return json(in_lane_ahead(p, 15) ? "Slow down" : "Maintain current speed");
+                   }});
+  rules.push_back({"maneuver_qa", "object in lane within 8 m -> Brake firmly", [=](const PromptView& p) {
+                     return json(in_lane_ahead(p, 8) ? "Brake firmly" : "Maintain current speed");
+                   }});
+  auto tokens = [](const PromptView& p, auto&& keep) {
+    json l = json::array();
+    for (const auto& o : p.catalog)
+      if (keep(o)) l.push_back(o.token);
+    return l;
+  };
+  rules.push_back({"roadside_only_objects", "[O_r]", [](const PromptView& p) {
+                     return p.o_r ? json::array({p.o_r->token}) : json::array();
+                   }});
+  rules.push_back({"roadside_only_objects", "every token but O_e", [=](const PromptView& p) {
+                     return tokens(p, [&](const CatalogObject& o) { return !p.o_e || o.token != p.o_e->token; });
+                   }});
+  rules.push_back({"roadside_only_objects", "tokens farther than O_e", [=](const PromptView& p) {
+                     return tokens(p, [&](const CatalogObject& o) { return p.o_e && o.d > p.o_e->d; });
+                   }});
+  rules.push_back({"roadside_only_objects", "[O_r] and tokens beyond 80 m", [=](const PromptView& p) {
+                     return tokens(p, [&](const CatalogObject& o) { return (p.o_r && o.token == p.o_r->token) || o.d > 80; });
+                   }});
+  rules.push_back({"nearest_roadside_distance", "distance of O_r", [](const PromptView& p) {
+                     return json(p.o_r ? distance_text(p.o_r->d) : "N/A");
+                   }});
+  rules.push_back({"nearest_roadside_distance", "nearest token other than O_e", [](const PromptView& p) {
+                     for (const auto& o : p.catalog)
+                       if (!p.o_e || o.token != p.o_e->token) return json(distance_text(o.d));
+                     return json("N/A");
+                   }});
+  // rules-v2 never asks about the nearest roadside-only object when there are two candidates:
+  // the answer is then some object nearer than O_r.
+  rules.push_back({"nearest_roadside_distance", "nearest token nearer than O_r, not O_e", [](const PromptView& p) {
+                     if (!p.o_r) return json("N/A");
+                     for (const auto& o : p.catalog)
+                       if (o.d < p.o_r->d && (!p.o_e || o.token != p.o_e->token)) return json(distance_text(o.d));
+                     return json(distance_text(p.o_r->d));
+                   }});
+  rules.push_back({"nearest_roadside_distance", "token just nearer than O_r, not O_e", [](const PromptView& p) {
+                     if (!p.o_r) return json("N/A");
+                     const CatalogObject* best = nullptr;
+                     for (const auto& o : p.catalog)
+                       if (o.d < p.o_r->d && (!p.o_e || o.token != p.o_e->token)) best = &o;
+                     return json(distance_text(best ? best->d : p.o_r->d));
+                   }});
+  rules.push_back({"roadside_constraint", "O_r in the ego's lane ahead -> Yes", [](const PromptView& p) {
+                     return json(p.o_r && std::abs(p.o_r->x) < 3.5 && p.o_r->y > -2 ? "Yes" : "No");
+                   }});
+  rules.push_back({"roadside_constraint", "O_r within 30 m -> Yes", [](const PromptView& p) {
+                     return json(p.o_r && p.o_r->d <= 30 ? "Yes" : "No");
+                   }});
+  rules.push_back({"evidence_tier", "tier from O_r's distance", [](const PromptView& p) {
+                     if (!p.o_r) return json("Low");
+                     if (p.o_r->d <= 30 && p.o_r->y >= -5) return json("High");
+                     return json(p.o_r->d <= 60 ? "Medium" : "Low");
+                   }});
+  return rules;
+}
+
+std::vector<std::string_view> all_tasks() {
+  std::vector<std::string_view> t(kCdqaObjectiveTasks.begin(), kCdqaObjectiveTasks.end());
+  t.insert(t.end(), kCdqaDiagnosticTasks.begin(), kCdqaDiagnosticTasks.end());
+  return t;
+}
+
+double pct(const TaskScore& s) { return s.n ? 100.0 * s.correct / s.n : 0.0; }
+
+}  // namespace
+
+BaselineReport text_only_baselines(std::string_view prompts_jsonl, std::string_view references_jsonl,
+                                   const BaselineTargets& targets) {
+  BaselineReport rep;
+  rep.targets = targets;
+  const auto prompts = read_prompts(prompts_jsonl);
+  const CdqaReferenceFile refs = parse_cdqa_references(references_jsonl, "cdqa_eval/references.jsonl");
+  if (!refs.problems.empty()) throw InputError(refs.problems);
+  const auto rules = rules_for(prompts);
+  CdqaOptions opts;
+  opts.split = "";
+
+  // score[rule][condition] = that rule's TaskScore on its task.
+  std::vector<std::map<std::string, TaskScore>> score(rules.size());
+  std::vector<std::string> conditions;
+  for (size_t i = 0; i < rules.size(); ++i) {
+    std::vector<CdqaPrediction> preds;
+    preds.reserve(prompts.size());
+    for (const auto& p : prompts) preds.push_back({p.sample_id, p.condition, rules[i].task, rules[i].answer(p), false, 0});
+    const CdqaReport r = score_cdqa(refs.rows, preds, opts);
+    if (i == 0) {
+      rep.eligible = r.eligible;
+      for (const auto& cs : r.conditions) conditions.push_back(cs.condition);
+    }
+    for (const auto& cs : r.conditions) {
+      const auto& m = is_objective_task(rules[i].task) ? cs.objective : cs.diagnostics;
+      score[i][cs.condition] = m.at(rules[i].task);
+    }
+  }
+  for (size_t i = 0; i < rules.size(); ++i)
+    if (!conditions.empty()) rep.per_rule_pct[rules[i].task][rules[i].name] = pct(score[i].at(conditions.front()));
+
+  std::map<std::string, double> constant_overall;
+  for (const bool heuristic : {false, true}) {
+    for (const auto& cond : conditions) {
+      BaselineRow row;
+      row.strategy = heuristic ? "catalog_heuristic" : "best_constant";
+      row.condition = cond;
+      int correct = 0, n = 0;
+      for (auto task : all_tasks()) {
+        const TaskScore* best = nullptr;
+        const Rule* best_rule = nullptr;
+        for (size_t i = 0; i < rules.size(); ++i) {
+          if (rules[i].task != task || (!heuristic && !rules[i].constant)) continue;
+          const TaskScore& s = score[i].at(cond);
+          if (!best || s.correct > best->correct) best = &s, best_rule = &rules[i];
+        }
+        if (!best || best->n == 0) continue;
+        row.task_pct[std::string(task)] = pct(*best);
+        row.chosen[std::string(task)] = best_rule->name;
+        if (is_objective_task(task)) correct += best->correct, n += best->n;
+      }
+      row.overall_pct = n ? 100.0 * correct / n : 0.0;
+      if (!heuristic) constant_overall[cond] = row.overall_pct;
+      else if (cond == "ego_only" || cond == "blank")
+        rep.max_overall_gain_absent_pp =
+            std::max(rep.max_overall_gain_absent_pp, row.overall_pct - constant_overall[cond]);
+      rep.rows.push_back(std::move(row));
+    }
+  }
+  for (size_t i = 0; i < rules.size(); ++i)
+    if (rules[i].task == "roadside_only_objects" || rules[i].task == "nearest_roadside_distance")
+      for (const auto& [cond, s] : score[i]) rep.max_roadside_task_pct = std::max(rep.max_roadside_task_pct, pct(s));
+  rep.passed = rep.max_roadside_task_pct <= targets.max_roadside_task_pct &&
+               rep.max_overall_gain_absent_pp <= targets.max_overall_gain_absent_pp;
+  return rep;
+}
+
+json to_json(const BaselineReport& r) {
+  auto r3 = [](double v) { return std::round(v * 1000.0) / 1000.0; };
+  json rows = json::array();
+  for (const auto& row : r.rows) {
+    json t = json::object();
+    for (const auto& [k, v] : row.task_pct) t[k] = r3(v);
+    rows.push_back({{"strategy", row.strategy},
+                    {"condition", row.condition},
+                    {"task_pct", t},
+                    {"chosen", row.chosen},
+                    {"overall_pct", r3(row.overall_pct)}});
+  }
+  json per = json::object();
+  for (const auto& [task, m] : r.per_rule_pct)
+    for (const auto& [name, v] : m) per[task][name] = r3(v);
+  return {{"what", "text-only strategies (prompt text and catalog, never an image), scored with the release's CDQA "
+                   "scorer; best_constant and catalog_heuristic pick per task and condition the best of their "
+                   "rules on the references themselves"},
+          {"rows", rows},
+          {"per_rule_pct", per},
+          {"eligible", r.eligible},
+          {"targets",
+           {{"max_roadside_task_pct", r.targets.max_roadside_task_pct},
+            {"max_overall_gain_absent_pp", r.targets.max_overall_gain_absent_pp}}},
+          {"max_roadside_task_pct", r3(r.max_roadside_task_pct)},
+          {"max_overall_gain_absent_pp", r3(r.max_overall_gain_absent_pp)},
+          {"passed", r.passed}};
+}
+
+std::string format_baselines_markdown(const BaselineReport& r) {
+  auto cell = [](double v) {
+    char b[32];
+    std::snprintf(b, sizeof b, "%.1f", v);
+    return std::string(b);
+  };
+  std::string md = "Text-only baselines (accuracy %, eligible items; never an image)\n\n| strategy | condition |";
+  const auto tasks = all_tasks();
+  for (auto t : tasks) md += " " + std::string(t) + " |";
+  md += " Overall |\n|---|---|";
+  for (size_t i = 0; i <= tasks.size(); ++i) md += "---|";
+  md += "\n";
+  for (const auto& row : r.rows) {
+    md += "| " + row.strategy + " | " + row.condition + " |";
+    for (auto t : tasks) {
+      auto it = row.task_pct.find(std::string(t));
+      md += " " + (it == row.task_pct.end() ? std::string("-") : cell(it->second)) + " |";
+    }
+    md += " " + cell(row.overall_pct) + " |\n";
+  }
+  md += "\nLargest text-only accuracy on roadside-only objects / nearest roadside distance: " +
+        cell(r.max_roadside_task_pct) + " % (target <= " + cell(r.targets.max_roadside_task_pct) + " %)\n";
+  md += "Largest Overall gain over the best constant under ego_only / blank: " + cell(r.max_overall_gain_absent_pp) +
+        " pp (target <= " + cell(r.targets.max_overall_gain_absent_pp) + " pp)\n";
+  md += std::string("Targets: ") + (r.passed ? "met" : "NOT met") + "\n";
+  return md;
+}
+
+}  // namespace covlm::eval

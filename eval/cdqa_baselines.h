@@ -1,0 +1,63 @@
+// Text-only baselines for CDQA (rules-v2; the validity report of a release): strategies that read
+// only the prompt rows (questions, options, catalog) and never an image, scored with the same
+// scorer a model's predictions get (score_cdqa). If any of them does well, the benchmark measures
+// reading the prompt, not seeing the views.
+//
+// Strategies:
+// - constant: one fixed answer per task (every option of an option task; [] and "N/A" for the
+//   free-form ones), each reported per task;
+// - best constant: per task and condition the constant with the most correct answers (chosen on
+//   the references themselves: an upper bound for any constant strategy);
+// - catalog heuristic: per task several rules over the catalog and the tokens the questions
+//   name (the roadside-view question names a roadside-only object; the ego-view one an
+//   ego-grounded one; positions and distances are printed), and per task and condition the best
+//   of them, again chosen on the references: an adversary that tries hard.
+//
+// Targets (the report says whether they hold): no text-only strategy above 15 % on roadside-only
+// objects or nearest roadside distance in any condition; under ego_only and blank no strategy's
+// Overall more than 5 points above the best constant's.
+#pragma once
+
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "eval/cdqa_eval.h"
+
+namespace covlm::eval {
+
+struct BaselineTargets {
+  double max_roadside_task_pct = 15.0;      // roadside_only_objects, nearest_roadside_distance
+  double max_overall_gain_absent_pp = 5.0;  // over the best constant, under ego_only and blank
+};
+
+struct BaselineRow {
+  std::string strategy;  // "best_constant", "catalog_heuristic"
+  std::string condition;
+  std::map<std::string, double> task_pct;    // the seven tasks (when eligible items exist)
+  std::map<std::string, std::string> chosen;  // task -> the constant / rule that was best
+  double overall_pct = 0;
+};
+
+struct BaselineReport {
+  std::vector<BaselineRow> rows;  // best_constant then catalog_heuristic, per condition in table order
+  // Every constant and every heuristic rule, per task (the same under every condition: text
+  // does not change with the condition), over the first condition's eligible references.
+  std::map<std::string, std::map<std::string, double>> per_rule_pct;
+  std::map<std::string, int> eligible;
+  BaselineTargets targets;
+  double max_roadside_task_pct = 0;     // over strategies (incl. every rule) and conditions
+  double max_overall_gain_absent_pp = 0;
+  bool passed = false;
+};
+
+// `prompts_jsonl` and `references_jsonl` are the release's cdqa_eval files. Throws InputError
+// for unreadable rows.
+BaselineReport text_only_baselines(std::string_view prompts_jsonl, std::string_view references_jsonl,
+                                   const BaselineTargets& targets = {});
+nlohmann::json to_json(const BaselineReport& r);
+std::string format_baselines_markdown(const BaselineReport& r);
+
+}  // namespace covlm::eval

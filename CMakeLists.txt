@@ -95,9 +95,9 @@ covlm_module(drafts GLOBS builder/drafts/*.cpp builder/drafts/*.h
 covlm_module(build GLOBS builder/build.* LINKS drafts layers spd db rules util)
 covlm_module(review_audit GLOBS review/audit/*.cpp review/audit/*.h EXCLUDE "/audit_sample\\."
     LINKS audit_sample db util EXTERNAL ${OpenCV_LIBS})
-covlm_module(exports GLOBS exports/*.cpp exports/*.h LINKS drafts frame db layers spd rules util
+covlm_module(exports GLOBS exports/*.cpp exports/*.h LINKS drafts frame db eval layers spd rules util
     EXTERNAL ${OpenCV_LIBS})
-covlm_module(eval GLOBS eval/*.cpp eval/*.h LINKS util)
+covlm_module(eval GLOBS eval/*.cpp eval/*.h LINKS layers util)
 
 # Review sheets: Dear ImGui's OpenGL3 backend (Debian builds it into libimgui for desktop GL)
 # on an EGL surfaceless context offscreen, or in a GLFW window.

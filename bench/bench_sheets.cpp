@@ -116,6 +116,8 @@ int main(int argc, char** argv) {
         covlm::db::DecisionInput d;
         d.item_id = items[static_cast<size_t>(i) % items.size()].item_id;
         d.reviewer = "bench" + std::to_string(i % 4);
+        d.new_reviewer = true;
+        d.override_checks = "bench: the timing does not depend on the checks";
         d.source = "mark";
         if (i % 3 == 2) {
           d.verdict = covlm::db::Verdict::Reject;

@@ -1,5 +1,4 @@
-// The review commands that live in their own files: the window and the sheets (GL), and the
-// audit's membership check.
+// The review commands that live in their own files: the window and the sheets (GL).
 #pragma once
 
 #include <string>
@@ -11,8 +10,5 @@ namespace covlm::cli {
 
 int RunReviewWindow(int argc, char** argv);
 int RunReviewSheets(int argc, char** argv);
-// Audit decisions are for the items of the current audit sample only; throws naming the first
-// item that is not in it.
-void check_audit_items(db::Connection& c, const std::vector<std::string>& items);
 
 }  // namespace covlm::cli

@@ -1,12 +1,11 @@
-// `covlm audit sample|adjudicate|report|status` (docs/audit.md) and the audit membership check
-// for `review mark --audit`.
+// `covlm audit sample|adjudicate|report` (docs/audit.md). The audit's rules (version 1 only, the
+// sample's items, no self-adjudication) live in db/ so every path obeys them.
 #include <CLI/CLI.hpp>
 
 #include <cstdio>
 #include <sstream>
 
 #include "cli/commands.h"
-#include "cli/review_hooks.h"
 #include "db/audit_db.h"
 #include "db/review_db.h"
 #include "db/work_db.h"
@@ -41,6 +40,7 @@ int Sample(int argc, char** argv) {
   o.layers = split_list(layers);
   db::WorkDb w(work);
   const db::AuditSample s = db::draw_audit_sample(w.conn(), o);
+  const auto first = db::first_audit_sample(w.conn());
   std::printf("audit sample %lld%s: n = %lld of N = %lld (%s), seed %llu, pool digest %s\n",
               static_cast<long long>(s.sample_id), s.already_drawn ? " (already drawn: the same sample)" : "",
               static_cast<long long>(s.n), static_cast<long long>(s.pool_size), layers.c_str(),
@@ -48,6 +48,10 @@ int Sample(int argc, char** argv) {
   for (const auto& st : s.strata)
     std::printf("  %-24s N_h %6lld  n_h %4lld\n", st.stratum.c_str(), static_cast<long long>(st.size),
                 static_cast<long long>(st.allocated));
+  if (first && first->sample_id != s.sample_id)
+    std::printf("note: commands without --sample (the audit window, review mark --audit, audit report, audit "
+                "adjudicate) keep using sample %lld; pass --sample %lld for this one\n",
+                static_cast<long long>(first->sample_id), static_cast<long long>(s.sample_id));
   if (list)
     for (const auto& it : s.items) std::printf("%s\t%s\t%s\n", it.item_id.c_str(), it.stratum.c_str(), it.rank_hex.c_str());
   return 0;
@@ -64,7 +68,7 @@ int Adjudicate(int argc, char** argv) {
   app.add_option("--category", in.categories, "issue categories of a reject (repeatable)");
   app.add_option("--note", in.note, "why");
   app.add_option("--adjudicator", in.adjudicator, "your name")->required();
-  app.add_option("--sample", in.sample_id, "audit sample id (default: the latest)");
+  app.add_option("--sample", in.sample_id, "audit sample id (default: the first drawn)");
   CLI11_PARSE(app, argc, argv);
   in.verdict = verdict == "pass" ? db::Verdict::Pass : db::Verdict::Reject;
   db::WorkDb w(work);
@@ -83,29 +87,22 @@ int Report(int argc, char** argv) {
   app.add_option("--work", work, "work database")->required()->check(CLI::ExistingFile);
   app.add_option("--out", out, "report folder")->required();
   app.add_option("--format", format, "md, json or both")->check(CLI::IsMember({"md", "json", "both"}))->capture_default_str();
-  app.add_option("--sample", o.sample_id, "audit sample id (default: the latest)");
+  app.add_option("--sample", o.sample_id, "audit sample id (default: the first drawn)");
   app.add_option("--reviewers", reviewers, "the two auditors, R1,R2 (default: those who judged the sample)");
   app.add_option("--bootstrap-seed", o.bootstrap_seed, "seed of the kappa bootstrap")->capture_default_str();
   app.add_option("--bootstrap-b", o.bootstrap_B, "bootstrap replicates")->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   o.reviewers = split_list(reviewers);
-  db::WorkDb w(work);
+  db::WorkDb w(work, db::Connection::ReadOnly{});
   const audit::AuditReport r = audit::build_audit_report(w.conn(), o);
   audit::write_audit_report(r, out, format);
-  std::printf("audit report written to %s (%s; figures agreement_table.png, category_agreement.png, error_rate.png)\n",
-              out.c_str(), format == "both" ? "report.md, report.json" : ("report." + format).c_str());
+  std::printf("audit report on sample %lld (of %zu drawn) written to %s (%s; figures agreement_table.png, category_agreement.png, error_rate.png)\n",
+              static_cast<long long>(r.sample.sample_id), db::audit_samples(w.conn()).size(), out.c_str(),
+              format == "both" ? "report.md, report.json" : ("report." + format).c_str());
   return 0;
 }
 
 }  // namespace
-
-void check_audit_items(db::Connection& c, const std::vector<std::string>& items) {
-  const db::AuditSample s = db::require_audit_sample(c);
-  for (const auto& it : items)
-    if (!db::is_in_audit_sample(c, s.sample_id, it))
-      throw db::ReviewError("item '" + it + "' is not in audit sample " + std::to_string(s.sample_id) +
-                            " (covlm audit sample --list shows it)");
-}
 
 int RunAudit(int argc, char** argv) {
   const std::string which = argc >= 2 ? argv[1] : "";
@@ -113,9 +110,11 @@ int RunAudit(int argc, char** argv) {
   if (which == "adjudicate") return Adjudicate(argc - 1, argv + 1);
   if (which == "report") return Report(argc - 1, argv + 1);
   std::printf("covlm audit sample     --work DB --n 100 --seed S [--strata layer,group] [--layers L3,L4] [--list]\n"
+              "covlm review --work DB --reviewer NAME --audit [--audit-sample N]   (the blind audit window)\n"
               "covlm review mark ITEM --work DB --reviewer NAME --audit --pass | --reject --category C\n"
-              "covlm audit adjudicate ITEM --work DB --verdict pass|reject [--category C] --adjudicator NAME\n"
-              "covlm audit report     --work DB --out DIR [--format md|json|both]\n");
+              "covlm audit adjudicate ITEM --work DB --verdict pass|reject [--category C] --adjudicator NAME [--sample N]\n"
+              "covlm audit report     --work DB --out DIR [--format md|json|both] [--sample N]\n"
+              "(without --sample: the first sample drawn)\n");
   return which == "--help" || which == "-h" ? 0 : 2;
 }
 

@@ -2,10 +2,8 @@
 
 #include <cstdio>
 #include <filesystem>
-#include <map>
 
 #include "cli/commands.h"
-#include "db/review_db.h"
 #include "db/work_db.h"
 #include "exports/l1_files.h"
 #include "exports/release.h"
@@ -35,7 +33,7 @@ int RunExport(int argc, char** argv) {
 
   if (layers == "L1") {
     std::filesystem::create_directories(o.out);
-    db::WorkDb wdb(o.work_db);
+    db::WorkDb wdb(o.work_db, db::Connection::ReadOnly{});
     const auto r = exports::write_l1_files(wdb, o.out);
     std::printf("wrote %d files for %d frames under %s (l1_perception/, l1_motion_refined/)\n", r.files, r.frames,
                 o.out.string().c_str());
@@ -43,17 +41,8 @@ int RunExport(int argc, char** argv) {
   }
   if (!layers.empty()) throw CLI::ValidationError("--layers", "only L1 can be exported alone");
 
-  std::map<std::string, std::string> status;
-  {
-    db::WorkDb wdb(o.work_db);
-    for (const auto& s : db::item_statuses(wdb.conn())) status[s.item_id] = s.status == "pass" ? "pass"
-                                                                           : s.status == "pending" ? "pending"
-                                                                                                   : "reject";
-  }
-  o.review_status = [&status](const db::ItemVersion& v) {
-    auto it = status.find(v.item_id);
-    return it == status.end() ? std::string("pending") : it->second;
-  };
+  // Read inside the release's snapshot, with the versions they judge.
+  o.review_decisions = true;
   const exports::ReleaseReport r = exports::write_release(o);
   for (const auto& w : r.warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
   std::printf("release %s: %d frames, %d CP examples; exported L2 %d, L3 %d records, L4 %d (%d left out by review, "

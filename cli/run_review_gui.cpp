@@ -4,7 +4,6 @@
 #include <cstdio>
 
 #include "cli/review_hooks.h"
-#include "db/audit_db.h"
 #include "db/work_db.h"
 #include "review/sheet/sheet_source.h"
 #include "review/window/review_window.h"
@@ -15,7 +14,7 @@ namespace {
 void add_filters(CLI::App& app, db::StatusFilter& f) {
   app.add_option("--layer", f.layer, "L2, L3 or L4");
   app.add_option("--split", f.split, "train or val");
-  app.add_option("--status", f.status, "pending, pass, reject, regenerating");
+  app.add_option("--status", f.status, db::review_status_names());
   app.add_option("--template", f.template_id, "an L3 template id");
   app.add_option("--sample", f.sample_id, "one frame's items");
 }
@@ -24,26 +23,26 @@ void add_filters(CLI::App& app, db::StatusFilter& f) {
 
 int RunReviewWindow(int argc, char** argv) {
   CLI::App app{"Open the review window: ego | roadside images with the referenced objects' boxes, the annotation, "
-               "its checks. Keys: P pass, R reject (1-6 categories, Enter), E edit, G regenerate, N/B next/back, "
-               "J jump, Q quit. Subcommands: covlm review --help.",
+               "its checks. Keys: P pass, O pass over failing checks (a note), R reject (" +
+                   db::issue_category_numbers() +
+                   " categories, Enter), E edit, G regenerate, N/B next/back, J jump, Q quit. Subcommands: covlm "
+                   "review --help.",
                "covlm review"};
   review::ReviewWindowOptions o;
   bool mine = false;
   app.add_option("--work", o.work_db, "work database")->required()->check(CLI::ExistingFile);
-  app.add_option("--reviewer", o.reviewer, "your name")->required();
+  app.add_option("--reviewer", o.reviewer, "your registered name")->required();
+  app.add_flag("--new-reviewer", o.new_reviewer, "register --reviewer now (also a name close to a registered one)");
   app.add_option("--spd", o.spd_root, "dataset root (default: the one recorded in the work database)");
   add_filters(app, o.filter);
   app.add_flag("--mine", mine, "only items whose current version you have not judged");
   app.add_option("--item", o.item_ids, "review these items, in this order (repeatable)");
   app.add_flag("--audit", o.audit, "the blind audit: the items of the audit sample, first-pass versions");
+  app.add_option("--audit-sample", o.audit_sample, "with --audit: the sample (default: the first drawn)");
   app.add_option("--width", o.width, "window width")->capture_default_str();
   app.add_option("--height", o.height, "window height")->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   if (mine) o.filter.reviewer_pending = o.reviewer;
-  if (o.audit && o.item_ids.empty()) {
-    db::WorkDb w(o.work_db);
-    for (const auto& it : db::require_audit_sample(w.conn()).items) o.item_ids.push_back(it.item_id);
-  }
   return review::run_review_window(o);
 }
 

@@ -15,7 +15,7 @@ int RunStats(int argc, char** argv) {
   app.add_option("--work", work, "work database")->required()->check(CLI::ExistingFile);
   app.add_flag("--json", as_json, "print JSON instead of text");
   CLI11_PARSE(app, argc, argv);
-  db::WorkDb wdb(work);
+  db::WorkDb wdb(work, db::Connection::ReadOnly{});
   const auto st = db::rule_layer_stats(wdb);
   if (as_json) std::printf("%s\n", st.dump(2).c_str());
   else std::printf("%s", db::format_rule_layer_stats(st).c_str());

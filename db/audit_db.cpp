@@ -63,12 +63,6 @@ std::string now_utc(Connection& c) {
   return s.text(0);
 }
 
-bool valid_name(const std::string& n) {
-  return !n.empty() && n.size() <= 64 && std::all_of(n.begin(), n.end(), [](char ch) {
-    return std::isalnum(static_cast<unsigned char>(ch)) || ch == '.' || ch == '_' || ch == '-';
-  });
-}
-
 std::string join(const std::vector<std::string>& v, const char* sep) {
   std::string out;
   for (std::size_t i = 0; i < v.size(); ++i) out += (i ? sep : "") + v[i];
@@ -171,10 +165,9 @@ std::vector<std::string> resolve_categories(Connection& c, const std::vector<std
 
 }  // namespace
 
-void ensure_audit_schema(Connection& c) { c.exec(kAuditSchema); }
+const char* audit_schema() { return kAuditSchema; }
 
 AuditSample draw_audit_sample(Connection& c, const AuditSampleOptions& o) {
-  ensure_audit_schema(c);
   if (o.n < 1) throw AuditError("audit sample: n must be at least 1 (got " + std::to_string(o.n) + ")");
   const std::vector<std::string> layers = normalized_layers(o.layers);
   check_strata_spec(o.strata);
@@ -233,7 +226,6 @@ AuditSample draw_audit_sample(Connection& c, const AuditSampleOptions& o) {
 }
 
 std::optional<AuditSample> audit_sample(Connection& c, std::int64_t sample_id) {
-  ensure_audit_schema(c);
   Statement h(c, std::string("SELECT ") + kHeaderColumns + " FROM audit_samples WHERE sample_id = ?");
   h.bind(1, sample_id);
   if (!h.step()) return std::nullopt;
@@ -248,14 +240,18 @@ std::optional<AuditSample> audit_sample(Connection& c, std::int64_t sample_id) {
 }
 
 std::optional<AuditSample> latest_audit_sample(Connection& c) {
-  ensure_audit_schema(c);
   Statement s(c, "SELECT MAX(sample_id) FROM audit_samples");
   if (!s.step() || s.is_null(0)) return std::nullopt;
   return audit_sample(c, s.int64(0));
 }
 
+std::optional<AuditSample> first_audit_sample(Connection& c) {
+  Statement s(c, "SELECT MIN(sample_id) FROM audit_samples");
+  if (!s.step() || s.is_null(0)) return std::nullopt;
+  return audit_sample(c, s.int64(0));
+}
+
 std::vector<AuditSample> audit_samples(Connection& c) {
-  ensure_audit_schema(c);
   Statement s(c, std::string("SELECT ") + kHeaderColumns + " FROM audit_samples ORDER BY sample_id");
   std::vector<AuditSample> out;
   while (s.step()) out.push_back(read_header(s));
@@ -263,7 +259,9 @@ std::vector<AuditSample> audit_samples(Connection& c) {
 }
 
 AuditSample require_audit_sample(Connection& c, std::int64_t sample_id) {
-  auto a = sample_id == 0 ? latest_audit_sample(c) : audit_sample(c, sample_id);
+  // The first sample, not the latest: drawing another must not change what an existing
+  // command (a report, the audit window) works on; the later ones are named by --sample.
+  auto a = sample_id == 0 ? first_audit_sample(c) : audit_sample(c, sample_id);
   if (!a)
     throw AuditError(sample_id == 0 ? std::string("no audit sample has been drawn yet (covlm audit sample)")
                                     : "no audit sample " + std::to_string(sample_id));
@@ -271,14 +269,12 @@ AuditSample require_audit_sample(Connection& c, std::int64_t sample_id) {
 }
 
 bool is_in_audit_sample(Connection& c, const std::string& item_id) {
-  ensure_audit_schema(c);
   Statement s(c, "SELECT 1 FROM audit_items WHERE item_id = ? LIMIT 1");
   s.bind(1, item_id);
   return s.step();
 }
 
 bool is_in_audit_sample(Connection& c, std::int64_t sample_id, const std::string& item_id) {
-  ensure_audit_schema(c);
   Statement s(c, "SELECT 1 FROM audit_items WHERE sample_id = ? AND item_id = ?");
   s.bind(1, sample_id).bind(2, item_id);
   return s.step();
@@ -319,14 +315,20 @@ std::vector<std::string> audit_reviewer_pair(const AuditJudgements& j, const std
 }
 
 Adjudication adjudicate(Connection& c, const AdjudicationInput& in) {
-  ensure_audit_schema(c);
   const AuditSample sample = require_audit_sample(c, in.sample_id);
   const std::string where = " in audit sample " + std::to_string(sample.sample_id);
   if (!is_in_audit_sample(c, sample.sample_id, in.item_id))
     throw AuditError("item '" + in.item_id + "' is not" + where);
-  if (!valid_name(in.adjudicator))
-    throw ReviewError("adjudicator name '" + in.adjudicator + "': expected 1-64 letters, digits, '.', '_' or '-'");
+  require_reviewer(c, in.adjudicator);
   const AuditJudgements j = audit_judgements(c, sample);
+  // The adjudicator settles what two others saw differently; one of them cannot be the judge.
+  {
+    Statement s(c, "SELECT 1 FROM decisions WHERE item_id = ? AND reviewer = ? AND audit = 1 LIMIT 1");
+    s.bind(1, in.item_id).bind(2, in.adjudicator);
+    if (s.step())
+      throw AuditError(in.adjudicator + " judged '" + in.item_id + "' in the audit and cannot adjudicate it; "
+                       "a third reviewer adjudicates");
+  }
   const auto pair = audit_reviewer_pair(j, in.reviewers);
   const auto item = j.by_item.find(in.item_id);
   for (const auto& r : pair)
@@ -373,7 +375,6 @@ Adjudication adjudicate(Connection& c, std::int64_t sample_id, const std::string
 }
 
 std::map<std::string, Adjudication> adjudications(Connection& c, std::int64_t sample_id) {
-  ensure_audit_schema(c);
   Statement s(c, "SELECT adjudication_id, sample_id, item_id, verdict, categories, note, adjudicator, decided_at "
                  "FROM audit_adjudications WHERE sample_id = ? ORDER BY adjudication_id");
   s.bind(1, sample_id);

@@ -3,7 +3,7 @@
 // adjudicated label of every disagreement. The audit decisions themselves are ordinary
 // decisions with audit = 1 (db/review_db.h); nothing here changes or hides them.
 //
-// Tables (created on first use by ensure_audit_schema):
+// Tables (part of the work-database schema since v5):
 //   audit_samples(sample_id, seed, n, layers, strata_spec, pool_size, pool_digest, created_at)
 //   audit_strata(sample_id, stratum, size, allocated)
 //   audit_items(sample_id, item_id, stratum, rank_hex, position)
@@ -29,8 +29,8 @@ struct AuditError : std::runtime_error {
   using std::runtime_error::runtime_error;
 };
 
-// Idempotent; every entry point below calls it, so a database from before the audit works.
-void ensure_audit_schema(Connection& c);
+// The tables' SQL (IF NOT EXISTS: databases that got them before v5 keep theirs).
+const char* audit_schema();
 
 // The columns a stratum can be defined from.
 //   layer     L2, L3, L4
@@ -82,9 +82,11 @@ AuditSample draw_audit_sample(Connection& c, const AuditSampleOptions& options);
 
 std::optional<AuditSample> audit_sample(Connection& c, std::int64_t sample_id);
 std::optional<AuditSample> latest_audit_sample(Connection& c);  // highest sample id
+std::optional<AuditSample> first_audit_sample(Connection& c);   // lowest sample id
 // Every sample without its items, ascending by id (for listings).
 std::vector<AuditSample> audit_samples(Connection& c);
-// The sample, or the latest when sample_id is 0; throws AuditError when there is none.
+// The sample, or the first one drawn when sample_id is 0 (a new draw never changes what a
+// command without --sample uses); throws AuditError when there is none.
 AuditSample require_audit_sample(Connection& c, std::int64_t sample_id = 0);
 
 // In any stored sample (the gate for `review mark --audit`).
@@ -123,7 +125,7 @@ struct Adjudication {
 };
 
 struct AdjudicationInput {
-  std::int64_t sample_id = 0;  // 0: the latest sample
+  std::int64_t sample_id = 0;  // 0: the first sample
   std::string item_id;
   Verdict verdict = Verdict::Pass;
   std::vector<std::string> categories;  // numbers, keys or labels; at least one for a reject
@@ -136,7 +138,8 @@ struct AdjudicationInput {
 // Records the final label of an item on which the two auditors' verdicts differ. Appends (a
 // later adjudication of the same item supersedes an earlier one); the auditors' decisions stay
 // as they were. Throws AuditError when the item is not in the sample, one auditor has not
-// judged it, or both gave the same verdict; ReviewError on a bad category or name.
+// judged it, both gave the same verdict, or the adjudicator judged the item in the audit;
+// ReviewError on a bad category or an unregistered name.
 Adjudication adjudicate(Connection& c, const AdjudicationInput& in);
 Adjudication adjudicate(Connection& c, std::int64_t sample_id, const std::string& item_id, Verdict verdict,
                         const std::vector<std::string>& categories, const std::string& note,

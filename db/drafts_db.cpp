@@ -153,6 +153,15 @@ std::optional<ItemVersion> current_version(Connection& c, const std::string& ite
   return v;
 }
 
+std::optional<ItemVersion> item_version(Connection& c, const std::string& item_id, int version_no) {
+  Statement s(c, std::string("SELECT ") + kVersionColumns + " FROM item_versions v WHERE v.item_id = ? AND v.version_no = ?");
+  s.bind(1, item_id).bind(2, version_no);
+  if (!s.step()) return std::nullopt;
+  ItemVersion v = read_version(s);
+  v.checks = read_checks(c, v.version_id);
+  return v;
+}
+
 std::vector<ItemVersion> current_versions(Connection& c, const std::string& layer) {
   Statement s(c, std::string("SELECT ") + kVersionColumns +
                      " FROM item_versions v JOIN items i ON i.item_id = v.item_id "

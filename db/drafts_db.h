@@ -65,6 +65,8 @@ std::vector<std::string> undrafted_item_ids(Connection& c, const std::string& la
 // second drafting process got there first).
 std::optional<int64_t> insert_version(Connection& c, const ItemVersion& v);
 std::optional<ItemVersion> current_version(Connection& c, const std::string& item_id);
+// One version by number, with its checks.
+std::optional<ItemVersion> item_version(Connection& c, const std::string& item_id, int version_no);
 std::vector<ItemVersion> current_versions(Connection& c, const std::string& layer = "");
 void replace_checks(Connection& c, int64_t version_id, const std::vector<CheckRecord>& checks,
                     const std::string& draft_status);

@@ -7,6 +7,7 @@
 #include <nlohmann/json.hpp>
 
 #include "builder/util/sha256.h"
+#include "db/audit_db.h"
 
 namespace covlm::db {
 namespace {
@@ -24,6 +25,12 @@ std::string lower(std::string s) {
   return s;
 }
 
+std::string join(const std::vector<std::string>& v, const char* sep) {
+  std::string out;
+  for (size_t i = 0; i < v.size(); ++i) out += (i ? sep : "") + v[i];
+  return out;
+}
+
 std::optional<int> current_version_no(Connection& c, const std::string& item_id) {
   Statement s(c, "SELECT MAX(version_no) FROM item_versions WHERE item_id = ?");
   s.bind(1, item_id);
@@ -37,10 +44,58 @@ bool item_exists(Connection& c, const std::string& item_id) {
   return s.step();
 }
 
-bool valid_name(const std::string& n) {
-  return !n.empty() && n.size() <= 64 && std::all_of(n.begin(), n.end(), [](char ch) {
-    return std::isalnum(static_cast<unsigned char>(ch)) || ch == '.' || ch == '_' || ch == '-';
-  });
+// What a decision on one version needs to know about it.
+struct VersionFacts {
+  std::string sha256, draft_status;
+  std::vector<std::string> failed_checks;
+};
+
+std::optional<VersionFacts> version_facts(Connection& c, const std::string& item_id, int version_no) {
+  Statement s(c, "SELECT version_id, content, draft_status FROM item_versions WHERE item_id = ? AND version_no = ?");
+  s.bind(1, item_id).bind(2, version_no);
+  if (!s.step()) return std::nullopt;
+  VersionFacts f{content_sha256(s.text(1)), s.text(2), {}};
+  Statement k(c, "SELECT check_name FROM check_results WHERE version_id = ? AND passed = 0 ORDER BY rowid");
+  k.bind(1, s.int64(0));
+  while (k.step()) f.failed_checks.push_back(k.text(0));
+  return f;
+}
+
+// Levenshtein distance, stopping early once it exceeds `limit`.
+size_t edit_distance(const std::string& a, const std::string& b, size_t limit) {
+  if (a.size() > b.size() + limit || b.size() > a.size() + limit) return limit + 1;
+  std::vector<size_t> prev(b.size() + 1), cur(b.size() + 1);
+  for (size_t j = 0; j <= b.size(); ++j) prev[j] = j;
+  for (size_t i = 1; i <= a.size(); ++i) {
+    cur[0] = i;
+    size_t best = cur[0];
+    for (size_t j = 1; j <= b.size(); ++j) {
+      cur[j] = std::min({prev[j] + 1, cur[j - 1] + 1, prev[j - 1] + (a[i - 1] == b[j - 1] ? 0 : 1)});
+      best = std::min(best, cur[j]);
+    }
+    if (best > limit) return limit + 1;
+    std::swap(prev, cur);
+  }
+  return prev[b.size()];
+}
+
+// A registered name the new one is probably a typo or a case variant of.
+std::optional<std::string> similar_reviewer(const std::vector<std::string>& known, const std::string& name) {
+  for (const auto& k : known)
+    if (k != name && (lower(k) == lower(name) || edit_distance(lower(k), lower(name), 2) <= 2)) return k;
+  return std::nullopt;
+}
+
+std::string name_rule(const std::string& name) {
+  return "reviewer name '" + name + "': expected 1-64 letters, digits, '.', '_' or '-'";
+}
+
+std::string unknown_reviewer_message(const std::vector<std::string>& known, const std::string& name) {
+  std::string m = "reviewer '" + name + "' is not registered";
+  if (const auto s = similar_reviewer(known, name)) m += " (did you mean '" + *s + "'?)";
+  m += known.empty() ? std::string("; no reviewer is registered yet")
+                     : "; registered: " + join(known, ", ");
+  return m + "; register with `covlm review register " + name + "` or pass --new-reviewer";
 }
 
 Decision read_decision(const Statement& s) {
@@ -57,50 +112,14 @@ Decision read_decision(const Statement& s) {
   d.source = s.text(9);
   d.decided_at = s.text(10);
   d.audit = s.integer(11) != 0;
+  d.content_sha256 = s.text(12);
+  d.override_checks = s.text(13);
   return d;
 }
 
 constexpr const char* kDecisionColumns =
-    "decision_id, uid, item_id, version_no, reviewer, round, verdict, categories, note, source, decided_at, audit";
-
-// Checks one decision and resolves its defaults; writes nothing.
-Decision validate(Connection& c, const DecisionInput& in, const std::map<std::string, std::string>& cats) {
-  if (!item_exists(c, in.item_id)) throw ReviewError("unknown item '" + in.item_id + "'");
-  if (!valid_name(in.reviewer))
-    throw ReviewError("reviewer name '" + in.reviewer + "': expected 1-64 letters, digits, '.', '_' or '-'");
-  const auto cur = current_version_no(c, in.item_id);
-  if (!cur) throw ReviewError("item '" + in.item_id + "' has no drafted version to review yet");
-  Decision d;
-  d.item_id = in.item_id;
-  d.version_no = in.version_no.value_or(*cur);
-  if (d.version_no < 1 || d.version_no > *cur)
-    throw ReviewError("item '" + in.item_id + "' has no version " + std::to_string(d.version_no) +
-                      " (versions 1-" + std::to_string(*cur) + ")");
-  d.reviewer = in.reviewer;
-  d.round = d.version_no;
-  d.verdict = verdict_name(in.verdict);
-  std::set<std::string> seen;
-  for (const auto& raw : in.categories) {
-    auto it = cats.find(lower(raw));
-    if (it == cats.end())
-      throw ReviewError("unknown issue category '" + raw +
-                        "' (expected 1-6 or scene_overview, critical_objects, decision_reasoning, action, "
-                        "image_grounding, other)");
-    if (seen.insert(it->second).second) d.categories.push_back(it->second);
-  }
-  if (in.verdict == Verdict::Reject && d.categories.empty())
-    throw ReviewError("a reject of '" + in.item_id + "' needs at least one issue category");
-  if (in.verdict == Verdict::Pass && !d.categories.empty())
-    throw ReviewError("a pass of '" + in.item_id + "' cannot carry issue categories");
-  d.note = in.note;
-  d.source = in.source;
-  d.audit = in.audit;
-  d.decided_at = in.decided_at.empty() ? now_utc(c) : in.decided_at;
-  d.uid = sha256_hex(json::array({d.item_id, d.version_no, d.reviewer, d.verdict, d.categories, d.note,
-                                  d.decided_at, d.audit})
-                         .dump());
-  return d;
-}
+    "decision_id, uid, item_id, version_no, reviewer, round, verdict, categories, note, source, decided_at, audit, "
+    "content_sha256, override_checks";
 
 std::map<std::string, std::string> category_lookup(Connection& c) {
   std::map<std::string, std::string> m;
@@ -112,16 +131,97 @@ std::map<std::string, std::string> category_lookup(Connection& c) {
   return m;
 }
 
-void insert_decision(Connection& c, Decision& d) {
-  Statement r(c, "INSERT OR IGNORE INTO reviewers(name) VALUES(?)");
-  r.bind(1, d.reviewer).run();
-  Statement s(c,
-              "INSERT INTO decisions(uid, item_id, version_no, reviewer, round, verdict, categories, note, source, "
-              "decided_at, audit) VALUES(?,?,?,?,?,?,?,?,?,?,?)");
+struct ValidationContext {
+  std::map<std::string, std::string> categories;
+  std::vector<std::string> reviewers;  // registered, sorted
+  std::set<std::string> to_register;   // new names of this batch (new_reviewer)
+};
+
+// Checks one decision and resolves its defaults; writes nothing. Throws ReviewError.
+Decision validate(Connection& c, const DecisionInput& in, ValidationContext& vc) {
+  if (!item_exists(c, in.item_id)) throw ReviewError("unknown item '" + in.item_id + "'");
+  if (!valid_reviewer_name(in.reviewer)) throw ReviewError(name_rule(in.reviewer));
+  if (!std::binary_search(vc.reviewers.begin(), vc.reviewers.end(), in.reviewer)) {
+    if (!in.new_reviewer) throw ReviewError(unknown_reviewer_message(vc.reviewers, in.reviewer));
+    vc.to_register.insert(in.reviewer);
+  }
+  const auto cur = current_version_no(c, in.item_id);
+  if (!cur) throw ReviewError("item '" + in.item_id + "' has no drafted version to review yet");
+  Decision d;
+  d.item_id = in.item_id;
+  // The audit judges the text as first drafted, never a later version.
+  d.version_no = in.version_no.value_or(in.audit ? 1 : *cur);
+  if (d.version_no < 1 || d.version_no > *cur)
+    throw ReviewError("item '" + in.item_id + "' has no version " + std::to_string(d.version_no) +
+                      " (versions 1-" + std::to_string(*cur) + ")");
+  if (in.audit) {
+    if (d.version_no != 1)
+      throw ReviewError("an audit decision on '" + in.item_id + "' judges version 1 (the first draft), not version " +
+                        std::to_string(d.version_no));
+    if (!is_in_audit_sample(c, in.item_id))
+      throw ReviewError("item '" + in.item_id + "' is in no audit sample (covlm audit sample --list shows them)");
+  }
+  const VersionFacts facts = *version_facts(c, in.item_id, d.version_no);
+  if (in.content_sha256 && *in.content_sha256 != facts.sha256)
+    throw ReviewError("the decision on '" + in.item_id + "' version " + std::to_string(d.version_no) +
+                      " judged text with SHA-256 " + (in.content_sha256->empty() ? "(none)" : *in.content_sha256) +
+                      ", but that version's text has " + facts.sha256);
+  d.content_sha256 = facts.sha256;
+  d.reviewer = in.reviewer;
+  d.round = d.version_no;
+  d.verdict = verdict_name(in.verdict);
+  std::set<std::string> seen;
+  for (const auto& raw : in.categories) {
+    auto it = vc.categories.find(lower(raw));
+    if (it == vc.categories.end())
+      throw ReviewError("unknown issue category '" + raw + "' (expected " + issue_category_help() + ")");
+    if (seen.insert(it->second).second) d.categories.push_back(it->second);
+  }
+  if (in.verdict == Verdict::Reject && d.categories.empty())
+    throw ReviewError("a reject of '" + in.item_id + "' needs at least one issue category");
+  if (in.verdict == Verdict::Pass && !d.categories.empty())
+    throw ReviewError("a pass of '" + in.item_id + "' cannot carry issue categories");
+  // Only the main review's pass lets text into the release; the audit judges first drafts as
+  // they are, failing checks included.
+  const bool failing = facts.draft_status != "passed";
+  if (in.verdict == Verdict::Pass && !in.audit && failing) {
+    if (in.override_checks.empty())
+      throw ReviewError("'" + in.item_id + "' version " + std::to_string(d.version_no) +
+                        (facts.draft_status == "unchecked" ? std::string(" has not been checked")
+                                                           : " fails its checks (" + join(facts.failed_checks, ", ") + ")") +
+                        ": a pass needs --override-checks \"why\"");
+    d.override_checks = in.override_checks;
+  }
+  d.note = in.note;
+  d.source = in.source;
+  d.audit = in.audit;
+  d.decided_at = in.decided_at.empty() ? now_utc(c) : in.decided_at;
+  d.uid = !in.uid.empty() ? in.uid
+                          : sha256_hex(json::array({d.item_id, d.version_no, d.reviewer, d.verdict, d.categories,
+                                                    d.note, d.decided_at, d.audit})
+                                           .dump());
+  return d;
+}
+
+bool uid_stored(Connection& c, const std::string& uid) {
+  Statement s(c, "SELECT 1 FROM decisions WHERE uid = ?");
+  s.bind(1, uid);
+  return s.step();
+}
+
+void insert_decision(Connection& c, Decision& d, const char* schema = "main") {
+  Statement s(c, std::string("INSERT INTO ") + schema +
+                     ".decisions(uid, item_id, version_no, reviewer, round, verdict, categories, note, source, "
+                     "decided_at, audit, content_sha256, override_checks) VALUES(?,?,?,?,?,?,?,?,?,?,?,?,?)");
   s.bind(1, d.uid).bind(2, d.item_id).bind(3, d.version_no).bind(4, d.reviewer).bind(5, d.round);
   s.bind(6, d.verdict).bind(7, json(d.categories).dump()).bind(8, d.note).bind(9, d.source).bind(10, d.decided_at);
-  s.bind(11, d.audit ? 1 : 0).run();
+  s.bind(11, d.audit ? 1 : 0).bind(12, d.content_sha256).bind(13, d.override_checks).run();
   d.decision_id = c.last_insert_rowid();
+}
+
+void insert_reviewer(Connection& c, const std::string& name) {
+  Statement s(c, "INSERT OR IGNORE INTO reviewers(name) VALUES(?)");
+  s.bind(1, name).run();
 }
 
 }  // namespace
@@ -135,13 +235,6 @@ CREATE TABLE IF NOT EXISTS issue_categories(
   number INTEGER PRIMARY KEY,
   key TEXT NOT NULL UNIQUE,
   label TEXT NOT NULL);
-INSERT OR IGNORE INTO issue_categories(number, key, label) VALUES
-  (1, 'scene_overview', 'Scene overview'),
-  (2, 'critical_objects', 'Critical objects and V2X evidence'),
-  (3, 'decision_reasoning', 'Decision reasoning'),
-  (4, 'action', 'Action'),
-  (5, 'image_grounding', 'Image grounding'),
-  (6, 'other', 'Other');
 CREATE TABLE IF NOT EXISTS decisions(
   decision_id INTEGER PRIMARY KEY,
   uid TEXT NOT NULL UNIQUE,
@@ -167,7 +260,98 @@ CREATE TABLE IF NOT EXISTS regeneration_requests(
 )sql";
 }
 
+void migrate_review_v5(Connection& c) {
+  {
+    Statement s(c, "INSERT OR IGNORE INTO issue_categories(number, key, label) VALUES(?, ?, ?)");
+    for (const auto& k : kIssueCategories) {
+      ResetGuard g(s);
+      s.bind(1, k.number).bind(2, k.key).bind(3, k.label).run();
+    }
+  }
+  c.exec(R"sql(
+ALTER TABLE decisions ADD COLUMN content_sha256 TEXT NOT NULL DEFAULT '';
+ALTER TABLE decisions ADD COLUMN override_checks TEXT NOT NULL DEFAULT '';
+CREATE TABLE IF NOT EXISTS review_conflicts(
+  conflict_id INTEGER PRIMARY KEY,
+  item_id TEXT NOT NULL,
+  version_no INTEGER NOT NULL,
+  reviewer TEXT NOT NULL,
+  audit INTEGER NOT NULL,
+  kind TEXT NOT NULL CHECK(kind IN ('decision', 'correction')),
+  detail TEXT NOT NULL,
+  after_decision_id INTEGER NOT NULL,
+  detected_at TEXT NOT NULL,
+  UNIQUE(item_id, version_no, reviewer, audit, kind));
+)sql");
+  c.exec(audit_schema());
+  // Decisions from before v5 judged the version they name; its text is what they saw.
+  std::vector<std::pair<int64_t, std::string>> hashes;
+  {
+    Statement s(c, "SELECT d.decision_id, v.content FROM decisions d JOIN item_versions v "
+                   "ON v.item_id = d.item_id AND v.version_no = d.version_no");
+    while (s.step()) hashes.emplace_back(s.int64(0), content_sha256(s.text(1)));
+  }
+  Statement u(c, "UPDATE decisions SET content_sha256 = ? WHERE decision_id = ?");
+  for (const auto& [id, h] : hashes) {
+    ResetGuard g(u);
+    u.bind(1, h).bind(2, id).run();
+  }
+}
+
+const char* review_status_name(ReviewStatus s) {
+  switch (s) {
+    case ReviewStatus::Undrafted: return "undrafted";
+    case ReviewStatus::Pending: return "pending";
+    case ReviewStatus::Pass: return "pass";
+    case ReviewStatus::Reject: return "reject";
+    case ReviewStatus::Regenerating: return "regenerating";
+    case ReviewStatus::Conflict: return "conflict";
+  }
+  return "?";
+}
+
+namespace {
+constexpr std::array<ReviewStatus, 6> kReviewStatuses = {ReviewStatus::Undrafted, ReviewStatus::Pending,
+                                                         ReviewStatus::Pass,      ReviewStatus::Reject,
+                                                         ReviewStatus::Regenerating, ReviewStatus::Conflict};
+}
+
+std::optional<ReviewStatus> parse_review_status(std::string_view name) {
+  for (const auto s : kReviewStatuses)
+    if (name == review_status_name(s)) return s;
+  return std::nullopt;
+}
+
+std::string review_status_names() {
+  std::string out;
+  for (const auto s : kReviewStatuses) out += (out.empty() ? "" : ", ") + std::string(review_status_name(s));
+  return out;
+}
+
+ReviewStatus require_review_status(std::string_view name) {
+  if (auto s = parse_review_status(name)) return *s;
+  throw ReviewError("unknown review status '" + std::string(name) + "' (expected " + review_status_names() + ")");
+}
+
+std::string issue_category_numbers() {
+  return std::to_string(kIssueCategories.front().number) + "-" + std::to_string(kIssueCategories.back().number);
+}
+
+std::string issue_category_help() {
+  std::string keys;
+  for (const auto& k : kIssueCategories) keys += (keys.empty() ? "" : ", ") + std::string(k.key);
+  return issue_category_numbers() + " or " + keys;
+}
+
 const char* verdict_name(Verdict v) { return v == Verdict::Pass ? "pass" : "reject"; }
+
+std::string content_sha256(const std::string& content_json) { return sha256_hex(content_json); }
+
+bool valid_reviewer_name(const std::string& n) {
+  return !n.empty() && n.size() <= 64 && std::all_of(n.begin(), n.end(), [](char ch) {
+    return std::isalnum(static_cast<unsigned char>(ch)) || ch == '.' || ch == '_' || ch == '-';
+  });
+}
 
 std::vector<IssueCategory> issue_categories(Connection& c) {
   Statement s(c, "SELECT number, key, label FROM issue_categories ORDER BY number");
@@ -179,14 +363,19 @@ std::vector<IssueCategory> issue_categories(Connection& c) {
 std::string category_key(Connection& c, const std::string& v) {
   const auto m = category_lookup(c);
   auto it = m.find(lower(v));
-  if (it == m.end()) throw ReviewError("unknown issue category '" + v + "'");
+  if (it == m.end()) throw ReviewError("unknown issue category '" + v + "' (expected " + issue_category_help() + ")");
   return it->second;
 }
 
-void register_reviewer(Connection& c, const std::string& name) {
-  if (!valid_name(name)) throw ReviewError("reviewer name '" + name + "': expected 1-64 letters, digits, '.', '_' or '-'");
-  Statement s(c, "INSERT OR IGNORE INTO reviewers(name) VALUES(?)");
-  s.bind(1, name).run();
+void register_reviewer(Connection& c, const std::string& name, bool allow_similar) {
+  if (!valid_reviewer_name(name)) throw ReviewError(name_rule(name));
+  const auto known = reviewers(c);
+  if (std::binary_search(known.begin(), known.end(), name)) return;
+  if (!allow_similar)
+    if (const auto s = similar_reviewer(known, name))
+      throw ReviewError("reviewer '" + name + "' is close to the registered '" + *s +
+                        "'; if this is a different person, pass --new-reviewer");
+  insert_reviewer(c, name);
 }
 
 std::vector<std::string> reviewers(Connection& c) {
@@ -196,16 +385,66 @@ std::vector<std::string> reviewers(Connection& c) {
   return out;
 }
 
-Decision record_decision(Connection& c, const DecisionInput& in) { return record_decisions(c, {in}).at(0); }
+void require_reviewer(Connection& c, const std::string& name) {
+  if (!valid_reviewer_name(name)) throw ReviewError(name_rule(name));
+  const auto known = reviewers(c);
+  if (!std::binary_search(known.begin(), known.end(), name)) throw ReviewError(unknown_reviewer_message(known, name));
+}
 
-std::vector<Decision> record_decisions(Connection& c, const std::vector<DecisionInput>& ds) {
-  const auto cats = category_lookup(c);
-  Transaction tx(c);
+Decision record_decision(Connection& c, const DecisionInput& in) {
+  auto out = record_decisions(c, {in});
+  if (out.empty()) throw ReviewError("decision " + in.uid + " on '" + in.item_id + "' is already stored");
+  return out[0];
+}
+
+namespace {
+
+// Validates a batch: the decisions to write (uids already stored, or twice in the batch, are
+// counted in `present`) and one error line per bad input.
+std::vector<Decision> prepare(Connection& c, const std::vector<DecisionInput>& ds, ValidationContext& vc,
+                              std::vector<std::string>& errors, int64_t& present) {
   std::vector<Decision> out;
+  std::set<std::string> uids;
   out.reserve(ds.size());
-  for (const auto& in : ds) out.push_back(validate(c, in, cats));
+  for (const auto& in : ds) {
+    try {
+      Decision d = validate(c, in, vc);
+      if (uid_stored(c, d.uid) || !uids.insert(d.uid).second) {
+        ++present;
+        continue;
+      }
+      out.push_back(std::move(d));
+    } catch (const ReviewError& e) {
+      errors.push_back(in.where.empty() ? e.what() : in.where + ": " + e.what());
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+std::vector<std::string> decision_errors(Connection& c, const std::vector<DecisionInput>& ds) {
+  ValidationContext vc{category_lookup(c), reviewers(c), {}};
+  std::vector<std::string> errors;
+  int64_t present = 0;
+  prepare(c, ds, vc, errors, present);
+  return errors;
+}
+
+std::vector<Decision> record_decisions(Connection& c, const std::vector<DecisionInput>& ds, int64_t* already_present) {
+  ValidationContext vc{category_lookup(c), reviewers(c), {}};
+  Transaction tx(c);
+  std::vector<std::string> errors;
+  int64_t present = 0;
+  std::vector<Decision> out = prepare(c, ds, vc, errors, present);
+  if (!errors.empty())
+    throw ReviewError(errors.size() == 1 ? errors[0]
+                                         : std::to_string(errors.size()) + " bad decisions, none recorded:\n  " +
+                                               join(errors, "\n  "));
+  for (const auto& name : vc.to_register) register_reviewer(c, name, /*allow_similar=*/true);
   for (auto& d : out) insert_decision(c, d);
   tx.commit();
+  if (already_present) *already_present = present;
   return out;
 }
 
@@ -218,7 +457,28 @@ std::vector<Decision> decisions(Connection& c, const std::string& item_id, bool 
   return out;
 }
 
-std::vector<ItemStatus> item_statuses(Connection& c, const StatusFilter& f) {
+namespace {
+
+struct LatestDecision {
+  std::string verdict;
+  std::vector<std::string> categories;
+  bool override_checks = false;
+};
+// item -> reviewer -> their latest main-review decision on the item's current version
+using LatestMap = std::map<std::string, std::map<std::string, LatestDecision>>;
+
+constexpr const char* kUnresolvedConflicts =
+    "SELECT c.item_id, c.version_no, c.reviewer, c.kind, c.detail, c.audit FROM review_conflicts c "
+    "WHERE (?1 = '' OR c.item_id = ?1) AND NOT EXISTS (SELECT 1 FROM decisions d WHERE d.item_id = c.item_id "
+    "AND d.audit = c.audit AND d.decision_id > c.after_decision_id AND d.source != 'merge' AND ("
+    "(c.kind = 'decision' AND d.reviewer = c.reviewer AND d.version_no = c.version_no) OR "
+    "(c.kind = 'correction' AND d.version_no = (SELECT MAX(version_no) FROM item_versions v WHERE v.item_id = c.item_id))))"
+    // A verdict conflict on a version that has since been superseded no longer matters.
+    " AND NOT (c.kind = 'decision' AND c.audit = 0 AND c.version_no < "
+    "(SELECT MAX(version_no) FROM item_versions v WHERE v.item_id = c.item_id)) ORDER BY c.conflict_id";
+
+std::vector<ItemStatus> statuses_and_latest(Connection& c, const StatusFilter& f, LatestMap& latest) {
+  if (!f.status.empty()) require_review_status(f.status);
   std::vector<ItemStatus> out;
   std::map<std::string, size_t> index;
   {
@@ -232,36 +492,59 @@ std::vector<ItemStatus> item_statuses(Connection& c, const StatusFilter& f) {
                 "AND (?4 = '' OR i.sample_id = ?4) ORDER BY i.sample_id, i.layer, i.position");
     s.bind(1, f.layer).bind(2, f.split).bind(3, f.template_id).bind(4, f.sample_id);
     while (s.step()) {
-      ItemStatus st{s.text(0), s.text(1), s.text(2), s.text(3), s.text(4), s.integer(5), s.text(6), s.text(7),
-                    s.integer(5) ? "pending" : "undrafted", 0};
+      ItemStatus st;
+      st.item_id = s.text(0);
+      st.layer = s.text(1);
+      st.sample_id = s.text(2);
+      st.template_id = s.text(3);
+      st.split = s.text(4);
+      st.version_no = s.integer(5);
+      st.origin = s.text(6);
+      st.draft_status = s.text(7);
+      st.code = st.version_no ? ReviewStatus::Pending : ReviewStatus::Undrafted;
       index[st.item_id] = out.size();
       out.push_back(std::move(st));
     }
   }
-  // Each reviewer's latest main-review verdict on the current version.
-  std::map<std::string, std::map<std::string, std::string>> latest;  // item -> reviewer -> verdict
   {
     // One frame's status (the window, a sheet) must not read every decision of the database.
-    Statement s(c, "SELECT d.item_id, d.version_no, d.reviewer, d.verdict FROM decisions d "
-                   "WHERE d.audit = 0 AND (?1 = '' OR d.item_id IN (SELECT item_id FROM items WHERE sample_id = ?1)) "
-                   "ORDER BY d.decision_id");
+    Statement s(c, "SELECT d.item_id, d.version_no, d.reviewer, d.verdict, d.categories, d.override_checks "
+                   "FROM decisions d WHERE d.audit = 0 AND "
+                   "(?1 = '' OR d.item_id IN (SELECT item_id FROM items WHERE sample_id = ?1)) ORDER BY d.decision_id");
     s.bind(1, f.sample_id);
     while (s.step()) {
       auto it = index.find(s.text(0));
       if (it == index.end() || out[it->second].version_no != s.integer(1)) continue;
-      latest[s.text(0)][s.text(2)] = s.text(3);
+      latest[s.text(0)][s.text(2)] = {s.text(3), json::parse(s.text(4)).get<std::vector<std::string>>(),
+                                      !s.text(5).empty()};
     }
   }
-  std::set<std::string> regenerating;
+  std::set<std::string> regenerating, conflicted;
   for (const auto& r : open_regeneration_requests(c)) regenerating.insert(r.item_id + "#" + std::to_string(r.version_no));
+  {
+    Statement s(c, kUnresolvedConflicts);
+    s.bind(1, "");
+    while (s.step())
+      if (s.integer(5) == 0) conflicted.insert(s.text(0));
+  }
   for (auto& st : out) {
-    auto it = latest.find(st.item_id);
-    if (it == latest.end()) continue;
-    st.decisions = static_cast<int>(it->second.size());
-    const bool rejected = std::any_of(it->second.begin(), it->second.end(), [](const auto& kv) { return kv.second == "reject"; });
-    st.status = !rejected ? "pass"
-                : regenerating.count(st.item_id + "#" + std::to_string(st.version_no)) ? "regenerating"
-                                                                                       : "reject";
+    if (auto it = latest.find(st.item_id); it != latest.end()) {
+      st.decisions = static_cast<int>(it->second.size());
+      bool rejected = false;
+      for (const auto& [who, d] : it->second) {
+        rejected = rejected || d.verdict == "reject";
+        st.overrides += d.verdict == "pass" && d.override_checks;
+      }
+      // A pass of a version that fails its checks counts only with an override (a pass recorded
+      // before the checks were rerun, or before overrides existed, does not let it out).
+      const bool pass_holds = st.draft_status == "passed" || st.overrides > 0;
+      st.code = rejected ? (regenerating.count(st.item_id + "#" + std::to_string(st.version_no)) ? ReviewStatus::Regenerating
+                                                                                                : ReviewStatus::Reject)
+                : pass_holds ? ReviewStatus::Pass
+                             : ReviewStatus::Pending;
+    }
+    if (st.version_no > 0 && conflicted.count(st.item_id)) st.code = ReviewStatus::Conflict;
+    st.status = review_status_name(st.code);
   }
   std::vector<ItemStatus> kept;
   for (auto& st : out) {
@@ -275,6 +558,13 @@ std::vector<ItemStatus> item_statuses(Connection& c, const StatusFilter& f) {
   return kept;
 }
 
+}  // namespace
+
+std::vector<ItemStatus> item_statuses(Connection& c, const StatusFilter& f) {
+  LatestMap latest;
+  return statuses_and_latest(c, f, latest);
+}
+
 std::optional<ItemStatus> item_status(Connection& c, const std::string& item_id) {
   StatusFilter f;
   Statement s(c, "SELECT sample_id FROM items WHERE item_id = ?");
@@ -286,20 +576,43 @@ std::optional<ItemStatus> item_status(Connection& c, const std::string& item_id)
   return std::nullopt;
 }
 
+ReviewSummary review_summary(Connection& c, const StatusFilter& f) {
+  ReviewSummary r;
+  LatestMap latest;
+  r.statuses = statuses_and_latest(c, f, latest);
+  r.items = static_cast<int64_t>(r.statuses.size());
+  std::set<std::string> kept;
+  for (const auto& s : r.statuses) {
+    ++r.by_layer_and_status[s.layer][s.status];
+    r.overrides += s.overrides;
+    kept.insert(s.item_id);
+  }
+  for (const auto& [item, by] : latest) {
+    if (!kept.count(item)) continue;
+    for (const auto& [who, d] : by) {
+      ++r.by_reviewer[who][d.verdict];
+      for (const auto& k : d.categories) ++r.reject_categories[k];
+    }
+  }
+  for (const auto& line : unresolved_conflicts(c))
+    if (kept.count(line.substr(0, line.find(' ')))) r.conflicts.push_back(line);
+  return r;
+}
+
 int add_correction(Connection& c, const std::string& item_id, const std::string& reviewer,
                    const std::string& content_json, const std::string& note) {
   if (!item_exists(c, item_id)) throw ReviewError("unknown item '" + item_id + "'");
-  if (!valid_name(reviewer)) throw ReviewError("reviewer name '" + reviewer + "' is not valid");
+  require_reviewer(c, reviewer);
   if (!json::accept(content_json)) throw ReviewError("the correction of '" + item_id + "' is not valid JSON");
   Transaction tx(c);
   const int next = current_version_no(c, item_id).value_or(0) + 1;
+  // "unchecked" until the caller stores the check results: a correction is never passed on the
+  // strength of checks that did not run.
   Statement s(c,
               "INSERT INTO item_versions(item_id, version_no, origin, content, draft_status, attempts, drafter, model, "
               "server_model, params, prompt_sha256, prompts_version, image_hashes, request_key, author, note) "
-              "VALUES(?, ?, 'corrected', ?, 'passed', 0, 'reviewer', '', '', '{}', '', '', '[]', '', ?, ?)");
+              "VALUES(?, ?, 'corrected', ?, 'unchecked', 0, 'reviewer', '', '', '{}', '', '', '[]', '', ?, ?)");
   s.bind(1, item_id).bind(2, next).bind(3, json::parse(content_json).dump()).bind(4, reviewer).bind(5, note).run();
-  Statement r(c, "INSERT OR IGNORE INTO reviewers(name) VALUES(?)");
-  r.bind(1, reviewer).run();
   tx.commit();
   return next;
 }
@@ -312,6 +625,28 @@ void request_regeneration(Connection& c, const std::string& item_id, const std::
               "INSERT OR REPLACE INTO regeneration_requests(item_id, version_no, reviewer, note, requested_at, "
               "new_version_no) VALUES(?, ?, ?, ?, strftime('%Y-%m-%dT%H:%M:%fZ', 'now'), NULL)");
   s.bind(1, item_id).bind(2, *cur).bind(3, reviewer).bind(4, note).run();
+}
+
+std::vector<std::string> request_regenerations(Connection& c, std::vector<std::string> items,
+                                               const std::string& reviewer, const std::string& note) {
+  std::set<std::string> open;
+  for (const auto& r : open_regeneration_requests(c)) open.insert(r.item_id);
+  if (items.empty()) {
+    StatusFilter f;
+    f.status = review_status_name(ReviewStatus::Reject);
+    for (const auto& s : item_statuses(c, f)) items.push_back(s.item_id);
+  }
+  std::vector<std::string> queued;
+  for (const auto& it : items) {
+    if (open.count(it)) continue;
+    std::string why = note;
+    if (why.empty())
+      for (const auto& d : decisions(c, it))
+        if (d.verdict == "reject" && !d.note.empty()) why = d.note;
+    request_regeneration(c, it, reviewer, why);
+    queued.push_back(it);
+  }
+  return queued;
 }
 
 std::vector<RegenerationRequest> open_regeneration_requests(Connection& c) {
@@ -327,6 +662,43 @@ void close_regeneration_request(Connection& c, const std::string& item_id, int n
   s.bind(1, new_version_no).bind(2, item_id).run();
 }
 
+std::vector<std::string> unresolved_conflicts(Connection& c, const std::string& item_id) {
+  Statement s(c, kUnresolvedConflicts);
+  s.bind(1, item_id);
+  std::vector<std::string> out;
+  while (s.step())
+    out.push_back(s.text(0) + " version " + std::to_string(s.integer(1)) + (s.integer(5) ? " (audit)" : "") + ": " +
+                  s.text(4));
+  return out;
+}
+
+namespace {
+
+struct VersionRow {
+  int64_t version_id = 0;
+  int version_no = 0;
+  std::string origin, sha256, author;
+};
+
+std::vector<VersionRow> versions_of(Connection& c, const char* schema, const std::string& item_id) {
+  Statement s(c, std::string("SELECT version_id, version_no, origin, content, author FROM ") + schema +
+                     ".item_versions WHERE item_id = ? ORDER BY version_no");
+  s.bind(1, item_id);
+  std::vector<VersionRow> out;
+  while (s.step()) out.push_back({s.int64(0), s.integer(1), s.text(2), content_sha256(s.text(3)), s.text(4)});
+  return out;
+}
+
+struct PendingConflict {
+  std::string item_id;
+  int version_no = 0;
+  std::string reviewer;
+  bool audit = false;
+  std::string kind, detail;
+};
+
+}  // namespace
+
 MergeReport merge_decisions(Connection& into, const std::string& other_path) {
   MergeReport rep;
   Statement attach(into, "ATTACH DATABASE ? AS other");
@@ -340,65 +712,139 @@ MergeReport merge_decisions(Connection& into, const std::string& other_path) {
       }
     }
   } detach{into};
-  Transaction tx(into);
-  // Corrections made in the copy: versions this database lacks.
   {
-    Statement s(into,
-                "SELECT o.item_id, o.version_no, o.content, m.content FROM other.item_versions o "
-                "LEFT JOIN main.item_versions m ON m.item_id = o.item_id AND m.version_no = o.version_no "
-                "WHERE o.origin = 'corrected' ORDER BY o.item_id, o.version_no");
-    std::vector<std::pair<std::string, int>> missing;
-    while (s.step()) {
-      if (s.is_null(3)) missing.emplace_back(s.text(0), s.integer(1));
-      else if (s.text(2) != s.text(3))
-        rep.conflicts.push_back(s.text(0) + " version " + std::to_string(s.integer(1)) +
-                                ": corrected differently in both databases (kept this one's)");
-    }
-    for (const auto& [item, v] : missing) {
-      Statement ins(into,
-                    "INSERT INTO main.item_versions(item_id, version_no, origin, content, draft_status, attempts, "
-                    "drafter, model, server_model, params, prompt_sha256, prompts_version, image_hashes, request_key, "
-                    "author, note, created_at) SELECT item_id, version_no, origin, content, draft_status, attempts, "
-                    "drafter, model, server_model, params, prompt_sha256, prompts_version, image_hashes, request_key, "
-                    "author, note, created_at FROM other.item_versions WHERE item_id = ? AND version_no = ?");
-      ins.bind(1, item).bind(2, v).run();
-      ++rep.corrections_appended;
-    }
+    Statement v(into, "PRAGMA other.user_version");
+    v.step();
+    if (v.integer(0) < 5)
+      throw ReviewError(other_path + ": schema version " + std::to_string(v.integer(0)) +
+                        " has no content hashes; open it once with this toolkit (it migrates) and merge again");
   }
+  Transaction tx(into);
   {
     Statement s(into, "INSERT OR IGNORE INTO main.reviewers(name, registered_at) SELECT name, registered_at FROM other.reviewers");
     s.run();
   }
+  std::vector<PendingConflict> found;
+  // item -> copy version number -> (this database's version number, the copy version's hash)
+  std::map<std::string, std::map<int, std::pair<int, std::string>>> vmap;
+  std::map<std::string, std::string> unmapped;  // "item#no" -> why its decisions stay out
+  std::vector<std::string> item_ids;
+  {
+    Statement s(into, "SELECT DISTINCT o.item_id FROM other.item_versions o JOIN main.items i ON i.item_id = o.item_id "
+                      "ORDER BY o.item_id");
+    while (s.step()) item_ids.push_back(s.text(0));
+  }
+  for (const auto& item : item_ids) {
+    auto mine = versions_of(into, "main", item);
+    for (const auto& ov : versions_of(into, "other", item)) {
+      const auto same = std::find_if(mine.begin(), mine.end(), [&](const VersionRow& m) {
+        return m.sha256 == ov.sha256 && m.version_no == ov.version_no;
+      });
+      const auto same_text = same != mine.end() ? same : std::find_if(mine.begin(), mine.end(), [&](const VersionRow& m) {
+        return m.sha256 == ov.sha256;
+      });
+      if (same_text != mine.end()) {
+        vmap[item][ov.version_no] = {same_text->version_no, ov.sha256};
+        continue;
+      }
+      if (ov.origin != "corrected" && ov.origin != "regenerated") {
+        unmapped[item + "#" + std::to_string(ov.version_no)] =
+            "its " + ov.origin + " text differs from this database's (drafted differently)";
+        continue;
+      }
+      // The copy's correction (or regenerated draft) is new here: it gets the next free number.
+      const int no = mine.empty() ? 1 : mine.back().version_no + 1;
+      Statement ins(into,
+                    "INSERT INTO main.item_versions(item_id, version_no, origin, content, draft_status, attempts, "
+                    "drafter, model, server_model, params, prompt_sha256, prompts_version, image_hashes, request_key, "
+                    "author, note, created_at) SELECT item_id, ?, origin, content, draft_status, attempts, "
+                    "drafter, model, server_model, params, prompt_sha256, prompts_version, image_hashes, request_key, "
+                    "author, note, created_at FROM other.item_versions WHERE version_id = ?");
+      ins.bind(1, no).bind(2, ov.version_id).run();
+      const int64_t new_id = into.last_insert_rowid();
+      Statement checks(into, "INSERT INTO main.check_results(version_id, check_name, passed, messages) "
+                             "SELECT ?, check_name, passed, messages FROM other.check_results WHERE version_id = ?");
+      checks.bind(1, new_id).bind(2, ov.version_id).run();
+      ++rep.corrections_appended;
+      const auto taken = std::find_if(mine.begin(), mine.end(), [&](const VersionRow& m) { return m.version_no == ov.version_no; });
+      if (no != ov.version_no) ++rep.renumbered;
+      if (taken != mine.end())
+        found.push_back({item, no, ov.author, false, "correction",
+                         "version " + std::to_string(ov.version_no) + " was corrected differently here (" +
+                             taken->origin + (taken->author.empty() ? "" : " by " + taken->author) + ") and in " +
+                             other_path + " (by " + ov.author + "), now version " + std::to_string(no) +
+                             " here; judge the current version to resolve"});
+      mine.push_back({new_id, no, ov.origin, ov.sha256, ov.author});
+      vmap[item][ov.version_no] = {no, ov.sha256};
+    }
+  }
+
   std::vector<Decision> theirs;
   {
     Statement s(into, std::string("SELECT ") + kDecisionColumns + " FROM other.decisions ORDER BY decision_id");
     while (s.step()) theirs.push_back(read_decision(s));
   }
   for (auto& d : theirs) {
-    Statement have(into, "SELECT 1 FROM main.decisions WHERE uid = ?");
-    have.bind(1, d.uid);
-    if (have.step()) {
+    if (uid_stored(into, d.uid)) {
       ++rep.already_present;
       continue;
     }
-    Statement conflict(into,
-                       "SELECT verdict FROM main.decisions WHERE item_id = ? AND version_no = ? AND reviewer = ? "
-                       "AND audit = ? AND verdict != ? LIMIT 1");
-    conflict.bind(1, d.item_id).bind(2, d.version_no).bind(3, d.reviewer).bind(4, d.audit ? 1 : 0).bind(5, d.verdict);
-    if (conflict.step())
-      rep.conflicts.push_back(d.item_id + " version " + std::to_string(d.version_no) + ", reviewer " + d.reviewer +
-                              ": " + conflict.text(0) + " here, " + d.verdict + " in " + other_path);
-    Statement item(into, "SELECT 1 FROM main.items WHERE item_id = ?");
-    item.bind(1, d.item_id);
-    if (!item.step()) {
-      rep.conflicts.push_back(d.item_id + ": not an item of this database (decision skipped)");
+    const std::string what = "decision " + d.uid.substr(0, 12) + " (" + d.reviewer + ", " + d.verdict + ") on " +
+                             d.item_id + " version " + std::to_string(d.version_no) + " in " + other_path;
+    const auto item = vmap.find(d.item_id);
+    const auto v = item == vmap.end() ? decltype(item->second)::const_iterator() : item->second.find(d.version_no);
+    if (item == vmap.end() || v == item->second.end()) {
+      const auto why = unmapped.find(d.item_id + "#" + std::to_string(d.version_no));
+      rep.refused.push_back(what + ": " + (why != unmapped.end() ? why->second : "not an item version of this database"));
       continue;
     }
+    if (d.content_sha256 != v->second.second) {
+      rep.refused.push_back(what + ": it judged text with SHA-256 " + (d.content_sha256.empty() ? "(none)" : d.content_sha256) +
+                            ", not that version's");
+      continue;
+    }
+    const int no = v->second.first;
+    if (d.audit && no != 1) {
+      rep.refused.push_back(what + ": an audit decision, but that text is version " + std::to_string(no) + " here");
+      continue;
+    }
+    Statement other_verdict(into, "SELECT verdict FROM main.decisions WHERE item_id = ? AND version_no = ? AND reviewer = ? "
+                                  "AND audit = ? AND verdict != ? ORDER BY decision_id DESC LIMIT 1");
+    other_verdict.bind(1, d.item_id).bind(2, no).bind(3, d.reviewer).bind(4, d.audit ? 1 : 0).bind(5, d.verdict);
+    if (other_verdict.step())
+      found.push_back({d.item_id, no, d.reviewer, d.audit, "decision",
+                       "reviewer " + d.reviewer + ": " + other_verdict.text(0) + " here, " + d.verdict + " in " +
+                           other_path + "; " + d.reviewer + " judges it again to resolve"});
+    d.version_no = no;
+    d.round = no;
+    d.source = "merge";
     insert_decision(into, d);
     ++rep.appended;
   }
+  if (!found.empty()) {
+    Statement last(into, "SELECT COALESCE(MAX(decision_id), 0), strftime('%Y-%m-%dT%H:%M:%fZ', 'now') FROM main.decisions");
+    last.step();
+    const int64_t after = last.int64(0);
+    const std::string at = last.text(1);
+    Statement ins(into, "INSERT OR IGNORE INTO main.review_conflicts(item_id, version_no, reviewer, audit, kind, detail, "
+                        "after_decision_id, detected_at) VALUES(?, ?, ?, ?, ?, ?, ?, ?)");
+    for (const auto& f : found) {
+      ResetGuard g(ins);
+      ins.bind(1, f.item_id).bind(2, f.version_no).bind(3, f.reviewer).bind(4, f.audit ? 1 : 0).bind(5, f.kind);
+      ins.bind(6, f.detail).bind(7, after).bind(8, at).run();
+    }
+  }
   tx.commit();
+  rep.conflicts = unresolved_conflicts(into);
   return rep;
+}
+
+void checkout_copy(Connection& c, const std::string& out) {
+  std::error_code ec;
+  if (std::filesystem::exists(out, ec)) throw ReviewError(out + ": exists; choose a new file");
+  // VACUUM INTO writes a consistent snapshot even while others write to the database.
+  Statement s(c, "VACUUM INTO ?");
+  s.bind(1, out).run();
 }
 
 }  // namespace covlm::db

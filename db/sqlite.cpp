@@ -1,12 +1,19 @@
 #include "db/sqlite.h"
 
+#include <unistd.h>
+
+#include <cctype>
+
 #include <chrono>
 #include <thread>
 
 namespace covlm::db {
 
 void throw_sqlite(sqlite3* db, int rc, const char* what, const char* file, int line) {
-  std::string msg = std::string("SQLite error ") + std::to_string(rc) + " (" + sqlite3_errstr(rc) + ")";
+  // The database file first: with several databases open, the error must say which one.
+  const char* file_name = db ? sqlite3_db_filename(db, "main") : nullptr;
+  std::string msg = file_name && *file_name ? std::string(file_name) + ": " : std::string();
+  msg += std::string("SQLite error ") + std::to_string(rc) + " (" + sqlite3_errstr(rc) + ")";
   if (db) msg += std::string(": ") + sqlite3_errmsg(db);
   msg += std::string(" in ") + what + " at " + file + ":" + std::to_string(line);
   throw SqliteError(msg);
@@ -25,6 +32,56 @@ Connection::Connection(const std::filesystem::path& path, bool create, Durabilit
   sqlite3_busy_timeout(db_, 30000);
   exec("PRAGMA journal_mode=WAL");
   exec(durability == Durability::Full ? "PRAGMA synchronous=FULL" : "PRAGMA synchronous=NORMAL");
+  exec("PRAGMA foreign_keys=ON");
+}
+
+namespace {
+
+// RFC 3986 percent-encoding of what a file: URI path may not carry as is.
+std::string uri_path(const std::string& p) {
+  static const char* hex = "0123456789ABCDEF";
+  std::string out;
+  for (const unsigned char ch : p) {
+    if (std::isalnum(ch) || ch == '/' || ch == '.' || ch == '_' || ch == '-' || ch == '~') {
+      out += static_cast<char>(ch);
+    } else {
+      out += '%';
+      out += hex[ch >> 4];
+      out += hex[ch & 15];
+    }
+  }
+  return out;
+}
+
+// Opens and reads the schema once, so a file SQLite cannot read fails here, naming the file.
+int open_and_probe(const std::string& uri, sqlite3** db) {
+  int rc = sqlite3_open_v2(uri.c_str(), db, SQLITE_OPEN_READONLY | SQLITE_OPEN_URI | SQLITE_OPEN_NOMUTEX, nullptr);
+  if (rc == SQLITE_OK) rc = sqlite3_exec(*db, "SELECT count(*) FROM sqlite_master", nullptr, nullptr, nullptr);
+  if (rc != SQLITE_OK) {
+    sqlite3_close(*db);
+    *db = nullptr;
+  }
+  return rc;
+}
+
+}  // namespace
+
+Connection::Connection(const std::filesystem::path& path, ReadOnly) : path_(path.string()), read_only_(true) {
+  std::error_code ec;
+  if (!std::filesystem::is_regular_file(path, ec))
+    throw SqliteError(path_ + ": no such work database");
+  std::string abs = std::filesystem::absolute(path, ec).string();
+  if (ec) abs = path_;
+  const std::string uri = "file:" + uri_path(abs) + "?mode=ro";
+  int rc = open_and_probe(uri, &db_);
+  // WAL needs a -shm file beside the database; in a folder nobody may write, with no -wal left
+  // over (so no writer is active and nothing is uncheckpointed), the file can only be read as is.
+  const bool folder_read_only = ::access(std::filesystem::path(abs).parent_path().c_str(), W_OK) != 0;
+  if (rc != SQLITE_OK && folder_read_only && !std::filesystem::exists(abs + "-wal", ec))
+    rc = open_and_probe(uri + "&immutable=1", &db_);
+  if (rc != SQLITE_OK)
+    throw SqliteError(path_ + ": cannot open the work database read-only: " + sqlite3_errstr(rc));
+  sqlite3_busy_timeout(db_, 30000);
   exec("PRAGMA foreign_keys=ON");
 }
 

@@ -31,12 +31,18 @@ class Connection {
  public:
   // Opens (creating if asked) with WAL, a busy timeout, foreign keys on.
   Connection(const std::filesystem::path& path, bool create, Durability durability);
+  // Opens read-only (URI mode=ro): no journal-mode pragma and nothing written, so it works on a
+  // read-only file in a read-only folder. A WAL database whose folder cannot hold the -shm file
+  // is opened immutable when no -wal file is left (nobody can be writing it then).
+  struct ReadOnly {};
+  Connection(const std::filesystem::path& path, ReadOnly);
   ~Connection();
   Connection(const Connection&) = delete;
   Connection& operator=(const Connection&) = delete;
 
   sqlite3* handle() const { return db_; }
   const std::string& path() const { return path_; }
+  bool read_only() const { return read_only_; }
   void exec(std::string_view sql);
   int user_version();
   void set_user_version(int v);
@@ -45,6 +51,7 @@ class Connection {
  private:
   sqlite3* db_ = nullptr;
   std::string path_;
+  bool read_only_ = false;
 };
 
 class Statement {

@@ -1,7 +1,10 @@
 #include "db/work_db.h"
 
+#include <unistd.h>
+
 #include <algorithm>
 
+#include "db/audit_db.h"
 #include "db/drafts_db.h"
 #include "db/review_db.h"
 
@@ -125,32 +128,54 @@ json to_json_or_null(const std::string& s) { return s.empty() ? json() : json::p
 }  // namespace
 
 WorkDb::WorkDb(const std::filesystem::path& path, Durability durability)
-    : conn_(path, /*create=*/true, durability) {
+    : conn_(std::make_unique<Connection>(path, /*create=*/true, durability)) {
   migrate();
 }
 
-void WorkDb::migrate() {
-  const int v = conn_.user_version();
+WorkDb::WorkDb(const std::filesystem::path& path, Connection::ReadOnly ro)
+    : conn_(std::make_unique<Connection>(path, ro)) {
+  int v = conn_->user_version();
+  if (v == 0) throw SqliteError(path.string() + ": not a work database (no schema; run covlm build first)");
+  if (v < kSchemaVersion) {
+    const std::string dir = std::filesystem::absolute(path).parent_path().string();
+    if (::access(path.c_str(), W_OK) != 0 || ::access(dir.c_str(), W_OK) != 0)
+      throw SqliteError(path.string() + ": schema version " + std::to_string(v) + " is older than this toolkit's " +
+                        std::to_string(kSchemaVersion) +
+                        " and the file is read-only; migrate a writable copy first (any writing command does)");
+    conn_.reset();
+    { WorkDb migrate_once(path); }
+    conn_ = std::make_unique<Connection>(path, ro);
+    v = conn_->user_version();
+  }
   if (v > kSchemaVersion)
-    throw SqliteError(conn_.path() + ": schema version " + std::to_string(v) +
+    throw SqliteError(path.string() + ": schema version " + std::to_string(v) + " is newer than this toolkit's " +
+                      std::to_string(kSchemaVersion));
+}
+
+void WorkDb::migrate() {
+  Connection& c = *conn_;
+  const int v = c.user_version();
+  if (v > kSchemaVersion)
+    throw SqliteError(c.path() + ": schema version " + std::to_string(v) +
                       " is newer than this toolkit's " + std::to_string(kSchemaVersion));
   if (v == kSchemaVersion) return;
-  Transaction tx(conn_);
-  if (v < 1) conn_.exec(kSchemaV1);
-  if (v < 2) conn_.exec(kSchemaV2);
-  if (v < 3) conn_.exec(drafts_schema_v3());
-  if (v < 4) conn_.exec(review_schema_v4());
-  conn_.set_user_version(kSchemaVersion);
+  Transaction tx(c);
+  if (v < 1) c.exec(kSchemaV1);
+  if (v < 2) c.exec(kSchemaV2);
+  if (v < 3) c.exec(drafts_schema_v3());
+  if (v < 4) c.exec(review_schema_v4());
+  if (v < 5) migrate_review_v5(c);
+  c.set_user_version(kSchemaVersion);
   tx.commit();
 }
 
 void WorkDb::set_meta(const std::string& key, const std::string& value) {
-  Statement s(conn_, "INSERT INTO meta(key, value) VALUES(?, ?) ON CONFLICT(key) DO UPDATE SET value = excluded.value");
+  Statement s(*conn_, "INSERT INTO meta(key, value) VALUES(?, ?) ON CONFLICT(key) DO UPDATE SET value = excluded.value");
   s.bind(1, key).bind(2, value).run();
 }
 
 std::optional<std::string> WorkDb::meta(const std::string& key) {
-  Statement s(conn_, "SELECT value FROM meta WHERE key = ?");
+  Statement s(*conn_, "SELECT value FROM meta WHERE key = ?");
   s.bind(1, key);
   if (!s.step()) return std::nullopt;
   return s.text(0);
@@ -158,19 +183,19 @@ std::optional<std::string> WorkDb::meta(const std::string& key) {
 
 std::map<std::string, std::string> WorkDb::all_meta() {
   std::map<std::string, std::string> out;
-  Statement s(conn_, "SELECT key, value FROM meta ORDER BY key");
+  Statement s(*conn_, "SELECT key, value FROM meta ORDER BY key");
   while (s.step()) out[s.text(0)] = s.text(1);
   return out;
 }
 
 bool WorkDb::stage_done(const std::string& stage, const std::string& sequence_id, const std::string& digest) {
-  Statement s(conn_, "SELECT digest FROM stage_progress WHERE stage = ? AND sequence_id = ?");
+  Statement s(*conn_, "SELECT digest FROM stage_progress WHERE stage = ? AND sequence_id = ?");
   s.bind(1, stage).bind(2, sequence_id);
   return s.step() && s.text(0) == digest;
 }
 
 void WorkDb::mark_stage_done(const std::string& stage, const std::string& sequence_id, const std::string& digest) {
-  Statement s(conn_, "INSERT INTO stage_progress(stage, sequence_id, digest) VALUES(?, ?, ?) "
+  Statement s(*conn_, "INSERT INTO stage_progress(stage, sequence_id, digest) VALUES(?, ?, ?) "
                      "ON CONFLICT(stage, sequence_id) DO UPDATE SET digest = excluded.digest");
   s.bind(1, stage).bind(2, sequence_id).bind(3, digest).run();
 }
@@ -180,7 +205,7 @@ void WorkDb::clear_later_stages(const std::string& stage, const std::string& seq
   std::vector<std::string> dependants;
   if (stage == "keyframes") dependants = {"evidence", "planning", "cdqa"};
   else if (stage == "evidence" || stage == "planning") dependants = {"cdqa"};
-  Statement s(conn_, "DELETE FROM stage_progress WHERE stage = ? AND sequence_id = ?");
+  Statement s(*conn_, "DELETE FROM stage_progress WHERE stage = ? AND sequence_id = ?");
   for (const auto& d : dependants) {
     ResetGuard g(s);
     s.bind(1, d).bind(2, sequence_id).run();
@@ -188,7 +213,7 @@ void WorkDb::clear_later_stages(const std::string& stage, const std::string& seq
 }
 
 int WorkDb::stage_sequences_done(const std::string& stage) {
-  Statement s(conn_, "SELECT COUNT(*) FROM stage_progress WHERE stage = ?");
+  Statement s(*conn_, "SELECT COUNT(*) FROM stage_progress WHERE stage = ?");
   s.bind(1, stage);
   s.step();
   return s.integer(0);
@@ -196,9 +221,9 @@ int WorkDb::stage_sequences_done(const std::string& stage) {
 
 void WorkDb::replace_frames(const std::string& sequence_id, const std::vector<FrameRecord>& frames) {
   // ON DELETE CASCADE removes the frames' rows in every later layer too.
-  Statement del(conn_, "DELETE FROM frames WHERE sequence_id = ?");
+  Statement del(*conn_, "DELETE FROM frames WHERE sequence_id = ?");
   del.bind(1, sequence_id).run();
-  Statement s(conn_, "INSERT INTO frames(sample_id, split, sequence_id, vehicle_frame, infra_frame, "
+  Statement s(*conn_, "INSERT INTO frames(sample_id, split, sequence_id, vehicle_frame, infra_frame, "
                      "roadside_present, vehicle_ts, infra_ts, ego_image, infra_image, complete_horizon) "
                      "VALUES(?,?,?,?,?,?,?,?,?,?,?)");
   for (const auto& f : frames) {
@@ -215,7 +240,7 @@ std::vector<FrameRecord> WorkDb::frames(const std::string& sequence_id) {
                     "vehicle_ts, infra_ts, ego_image, infra_image, complete_horizon FROM frames";
   if (!sequence_id.empty()) sql += " WHERE sequence_id = ?";
   sql += " ORDER BY sequence_id, vehicle_frame";
-  Statement s(conn_, sql);
+  Statement s(*conn_, sql);
   if (!sequence_id.empty()) s.bind(1, sequence_id);
   std::vector<FrameRecord> out;
   while (s.step()) {
@@ -237,16 +262,16 @@ std::vector<FrameRecord> WorkDb::frames(const std::string& sequence_id) {
 }
 
 std::vector<std::string> WorkDb::sequences() {
-  Statement s(conn_, "SELECT DISTINCT sequence_id FROM frames ORDER BY sequence_id");
+  Statement s(*conn_, "SELECT DISTINCT sequence_id FROM frames ORDER BY sequence_id");
   std::vector<std::string> out;
   while (s.step()) out.push_back(s.text(0));
   return out;
 }
 
 void WorkDb::replace_objects(const std::string& sample_id, const std::vector<ObjectRecord>& objects) {
-  Statement del(conn_, "DELETE FROM objects WHERE sample_id = ?");
+  Statement del(*conn_, "DELETE FROM objects WHERE sample_id = ?");
   del.bind(1, sample_id).run();
-  Statement s(conn_,
+  Statement s(*conn_,
               "INSERT INTO objects(sample_id, object_index, coop_token, track_id, category, category_raw, "
               "source, ego_label_token, infra_label_token, ego_match_m, infra_match_m, local_x, local_y, "
               "x_lateral, y_forward, distance_m, bearing_deg, position_bin, speed_mps, yaw_rad, heading, "
@@ -267,7 +292,7 @@ void WorkDb::replace_objects(const std::string& sample_id, const std::vector<Obj
 }
 
 std::vector<ObjectRecord> WorkDb::objects(const std::string& sample_id) {
-  Statement s(conn_,
+  Statement s(*conn_,
               "SELECT object_index, coop_token, track_id, category, category_raw, source, ego_label_token, "
               "infra_label_token, ego_match_m, infra_match_m, local_x, local_y, x_lateral, y_forward, "
               "distance_m, bearing_deg, position_bin, speed_mps, yaw_rad, heading, motion_state, "
@@ -314,7 +339,7 @@ std::vector<ObjectRecord> WorkDb::objects(const std::string& sample_id) {
 void WorkDb::replace_plan(const std::string& sample_id, const PlanningTarget& p) {
   json w = json::array();
   for (const auto& v : p.waypoints) w.push_back({v.x(), v.y()});
-  Statement s(conn_, "INSERT INTO plans(sample_id, complete, waypoints, v0, v_first, v_last, psi, command, "
+  Statement s(*conn_, "INSERT INTO plans(sample_id, complete, waypoints, v0, v_first, v_last, psi, command, "
                      "command_id, maneuver) VALUES(?,?,?,?,?,?,?,?,?,?) ON CONFLICT(sample_id) DO UPDATE SET "
                      "complete=excluded.complete, waypoints=excluded.waypoints, v0=excluded.v0, "
                      "v_first=excluded.v_first, v_last=excluded.v_last, psi=excluded.psi, "
@@ -325,7 +350,7 @@ void WorkDb::replace_plan(const std::string& sample_id, const PlanningTarget& p)
 }
 
 std::optional<PlanningTarget> WorkDb::plan(const std::string& sample_id) {
-  Statement s(conn_, "SELECT complete, waypoints, v0, v_first, v_last, psi, command, maneuver FROM plans "
+  Statement s(*conn_, "SELECT complete, waypoints, v0, v_first, v_last, psi, command, maneuver FROM plans "
                      "WHERE sample_id = ?");
   s.bind(1, sample_id);
   if (!s.step()) return std::nullopt;
@@ -346,17 +371,17 @@ std::optional<PlanningTarget> WorkDb::plan(const std::string& sample_id) {
 void WorkDb::replace_cdqa(const std::string& sample_id, const FrameCdqa& cdqa,
                           const std::vector<std::string>& conditions) {
   for (const char* t : {"catalog", "cdqa_items", "eval_bundles"}) {
-    Statement d(conn_, std::string("DELETE FROM ") + t + " WHERE sample_id = ?");
+    Statement d(*conn_, std::string("DELETE FROM ") + t + " WHERE sample_id = ?");
     d.bind(1, sample_id).run();
   }
-  Statement c(conn_, "INSERT INTO catalog(sample_id, position, token, released_id, object_index) VALUES(?,?,?,?,?)");
+  Statement c(*conn_, "INSERT INTO catalog(sample_id, position, token, released_id, object_index) VALUES(?,?,?,?,?)");
   for (size_t i = 0; i < cdqa.catalog.size(); ++i) {
     ResetGuard g(c);
     const auto& e = cdqa.catalog[i];
     c.bind(1, sample_id).bind(2, static_cast<int64_t>(i)).bind(3, e.token).bind(4, e.released_id)
         .bind(5, e.object_index).run();
   }
-  Statement q(conn_, "INSERT INTO cdqa_items(sample_id, position, template_id, use, answer_source, "
+  Statement q(*conn_, "INSERT INTO cdqa_items(sample_id, position, template_id, use, answer_source, "
                      "question_released, question_neutral, slot_tokens, rule_answer, rule_fields, eligible, "
                      "exclusion_reason) VALUES(?,?,?,?,?,?,?,?,?,?,?,?)");
   for (size_t i = 0; i < cdqa.items.size(); ++i) {
@@ -368,7 +393,7 @@ void WorkDb::replace_cdqa(const std::string& sample_id, const FrameCdqa& cdqa,
         .bind(10, it.rule_fields.is_null() ? std::string() : it.rule_fields.dump())
         .bind(11, it.eligible ? 1 : 0).bind(12, it.exclusion_reason).run();
   }
-  Statement b(conn_, "INSERT INTO eval_bundles(sample_id, position, condition, bundle) VALUES(?,?,?,?)");
+  Statement b(*conn_, "INSERT INTO eval_bundles(sample_id, position, condition, bundle) VALUES(?,?,?,?)");
   for (size_t i = 0; i < cdqa.bundles.size() && i < conditions.size(); ++i) {
     ResetGuard g(b);
     b.bind(1, sample_id).bind(2, static_cast<int64_t>(i)).bind(3, conditions[i]).bind(4, cdqa.bundles[i].dump()).run();
@@ -376,7 +401,7 @@ void WorkDb::replace_cdqa(const std::string& sample_id, const FrameCdqa& cdqa,
 }
 
 std::vector<CatalogEntry> WorkDb::catalog(const std::string& sample_id) {
-  Statement s(conn_, "SELECT token, released_id, object_index FROM catalog WHERE sample_id = ? ORDER BY position");
+  Statement s(*conn_, "SELECT token, released_id, object_index FROM catalog WHERE sample_id = ? ORDER BY position");
   s.bind(1, sample_id);
   std::vector<CatalogEntry> out;
   while (s.step()) out.push_back({s.text(0), s.text(1), s.integer(2)});
@@ -384,7 +409,7 @@ std::vector<CatalogEntry> WorkDb::catalog(const std::string& sample_id) {
 }
 
 std::vector<CdqaItem> WorkDb::cdqa_items(const std::string& sample_id) {
-  Statement s(conn_, "SELECT template_id, use, answer_source, question_released, question_neutral, slot_tokens, "
+  Statement s(*conn_, "SELECT template_id, use, answer_source, question_released, question_neutral, slot_tokens, "
                      "rule_answer, rule_fields, eligible, exclusion_reason FROM cdqa_items WHERE sample_id = ? "
                      "ORDER BY position");
   s.bind(1, sample_id);
@@ -407,7 +432,7 @@ std::vector<CdqaItem> WorkDb::cdqa_items(const std::string& sample_id) {
 }
 
 std::vector<std::pair<std::string, json>> WorkDb::bundles(const std::string& sample_id) {
-  Statement s(conn_, "SELECT condition, bundle FROM eval_bundles WHERE sample_id = ? ORDER BY position");
+  Statement s(*conn_, "SELECT condition, bundle FROM eval_bundles WHERE sample_id = ? ORDER BY position");
   s.bind(1, sample_id);
   std::vector<std::pair<std::string, json>> out;
   while (s.step()) out.emplace_back(s.text(0), json::parse(s.text(1)));

@@ -17,7 +17,7 @@
 
 namespace covlm::db {
 
-inline constexpr int kSchemaVersion = 4;
+inline constexpr int kSchemaVersion = 5;
 
 // The rule stages, in data-flow order; a stage's output depends on every earlier stage.
 inline const std::vector<std::string> kRuleStages = {"keyframes", "evidence", "planning", "cdqa"};
@@ -26,7 +26,11 @@ class WorkDb {
  public:
   // Creates the file and the schema if needed; migrates older schemas; refuses newer ones.
   explicit WorkDb(const std::filesystem::path& path, Durability durability = Durability::Full);
-  Connection& conn() { return conn_; }
+  // For commands that only read (status, sheets, export, stats, the audit report, eval): opens
+  // read-only (Connection::ReadOnly), so a read-only file in a read-only folder can be read. An
+  // older schema is migrated first when the file can be written, else refused naming the file.
+  WorkDb(const std::filesystem::path& path, Connection::ReadOnly);
+  Connection& conn() { return *conn_; }
 
   // Key/value provenance (toolkit version, rules version and hash, source root, split file).
   void set_meta(const std::string& key, const std::string& value);
@@ -62,7 +66,7 @@ class WorkDb {
 
  private:
   void migrate();
-  Connection conn_;
+  std::unique_ptr<Connection> conn_;
 };
 
 }  // namespace covlm::db

@@ -21,6 +21,7 @@
 #include "builder/spd/writer.h"
 #include "builder/util/sha256.h"
 #include "covlm/version.h"
+#include "db/review_db.h"
 #include "db/stats.h"
 #include "db/work_db.h"
 #include "exports/evidence_figure.h"
@@ -115,6 +116,20 @@ std::vector<UsedFile> files_used(const std::map<std::string, std::string>& meta,
   return out;
 }
 
+// The release's three statuses from the review's: rejected and regenerating items wait for a
+// new version; undrafted and conflicted ones are not decided.
+std::string release_status(db::ReviewStatus s) {
+  switch (s) {
+    case db::ReviewStatus::Pass: return "pass";
+    case db::ReviewStatus::Reject:
+    case db::ReviewStatus::Regenerating: return "reject";
+    case db::ReviewStatus::Undrafted:
+    case db::ReviewStatus::Pending:
+    case db::ReviewStatus::Conflict: return "pending";
+  }
+  return "pending";
+}
+
 std::string status_of(const ReleaseOptions& o, const db::ItemVersion& v) {
   if (!o.review_status) return "pending";
   std::string s = o.review_status(v);
@@ -188,7 +203,7 @@ std::string with_separator(std::string prefix) {
 class ReleaseWriter {
  public:
   ReleaseWriter(const ReleaseOptions& o, const fs::path& stage, ReleaseReport& rep)
-      : o_(o), stage_(stage), rep_(rep), wdb_(o.work_db) {}
+      : o_(o), stage_(stage), rep_(rep), wdb_(o.work_db, db::Connection::ReadOnly{}) {}
 
   // The V2X-Seq-SPD tree the database was built from (never written to).
   fs::path spd_root() { return wdb_.meta("spd_root").value_or(""); }
@@ -288,13 +303,19 @@ class ReleaseWriter {
         versions_.emplace(std::move(id), Version{std::move(v), "", false, false});
       }
     }
+    // Inside the snapshot, like the versions: the status and the text are of the same moment.
+    if (o_.review_decisions)
+      for (const auto& st : db::item_statuses(wdb_.conn()))
+        if (auto it = versions_.find(st.item_id); it != versions_.end() && it->second.v.version_no == st.version_no)
+          it->second.status = release_status(st.code);
   }
 
   // Statuses are asked for as the items are written (a decisions source may be slow or fail
   // part way), and once each.
   void evaluate(Version& e) {
     if (e.evaluated) return;
-    e.status = status_of(o_, e.v);
+    if (!o_.review_decisions) e.status = status_of(o_, e.v);
+    else if (e.status.empty()) e.status = "pending";
     e.included = e.status == "pass" || (o_.include_pending && e.status == "pending");
     e.evaluated = true;
     ++status_counts_[layer_of(e.v.item_id)][e.status];
@@ -541,8 +562,17 @@ class ReleaseWriter {
     std::map<std::string, std::map<std::string, int>> inspected;
     for (const char* l : kLayers)
       for (const char* s : {"pass", "pending"}) inspected[l][s] = 0;
+    // Items that went out passed although a check fails: only with a reviewer's recorded
+    // override, counted here so the release says how many.
+    std::map<std::string, int> overridden;
+    for (const char* l : kLayers) overridden[l] = 0;
+    json overridden_items = json::array();
     for (const Version* v : exported_) {
       ++inspected[layer_of(v->v.item_id)][v->status];
+      if (v->status == "pass" && v->v.draft_status != "passed") {
+        ++overridden[layer_of(v->v.item_id)];
+        overridden_items.push_back(v->v.item_id);
+      }
       for (const auto& c : v->v.checks) {
         auto* slot = c.check == drafts::kRuleAnswerCheck ? &rule_answer : nullptr;
         if (auto it = checks.find(c.check); it != checks.end()) slot = &it->second;
@@ -565,6 +595,7 @@ class ReleaseWriter {
                     {"consistency_checks", std::move(jc)},
                     {"rule_answer_check", {{"passed", rule_answer.first}, {"checked", rule_answer.second}}},
                     {"manual_inspection", inspected},
+                    {"check_overrides", {{"by_layer", overridden}, {"items", overridden_items}}},
                     {"include_pending", o_.include_pending}};
     put("stats/validation.json", j.dump(1) + "\n");
     // The evidence-statistics figure (paper, Appendix A "Object-source distribution").
@@ -633,7 +664,8 @@ class ReleaseWriter {
                       {"work_db_draft_model", meta_value(meta_, "draft_model")}}},
                     {"review",
                      {{"include_pending", o_.include_pending},
-                      {"status_source", o_.review_status ? "review decisions" : "none (every item pending)"},
+                      {"status_source", o_.review_decisions || o_.review_status ? "review decisions"
+                                                                                : "none (every item pending)"},
                       {"status_counts", status_counts_},
                       {"exported", std::move(exported)},
                       {"skipped_by_status", rep_.skipped_by_status},

@@ -110,8 +110,12 @@ struct ReleaseOptions {
   uint64_t control_seed = 20251;
   std::string eval_split = "val";     // "val", "train" or "all"
   bool cdqa_eval_all_frames = false;  // CDQA on every key frame of eval_split, not only CP examples
-  // "pass", "reject" or "pending" for an item's current version; empty: every version pending
-  // (the review decisions of issue 5 plug in here).
+  // The statuses from the review decisions (db::item_statuses), read inside the release's one
+  // snapshot, so a decision or correction committed meanwhile cannot pair a version with
+  // another version's pass. Takes precedence over review_status.
+  bool review_decisions = false;
+  // "pass", "reject" or "pending" for an item's current version (tests plug statuses in here);
+  // neither set: every version pending.
   std::function<std::string(const db::ItemVersion&)> review_status;
   bool force = false;  // replace an existing `out` (only after the new release is complete)
   // Where the files the database was built with are; each is checked against the hash the

@@ -81,6 +81,7 @@ db::DecisionInput audit_decision(const std::string& item, const std::string& rev
   d.categories = std::move(categories);
   d.audit = true;
   d.version_no = 1;
+  d.new_reviewer = true;
   return d;
 }
 
@@ -231,6 +232,7 @@ TEST(AuditWorkflow, ReportOnScriptedDecisions) {
   main_review.reviewer = "carol";
   main_review.verdict = Verdict::Reject;
   main_review.categories = {"other"};
+  main_review.new_reviewer = true;
   db::record_decision(c, main_review);
 
   // The audit leaves the main review as it was (only carol's decision counts there).
@@ -262,6 +264,7 @@ TEST(AuditWorkflow, ReportOnScriptedDecisions) {
                                                  "0.125 and 0.250"),
             std::string::npos);
 
+  db::register_reviewer(c, "dana");
   // Only disagreements are adjudicated, and only items of the sample.
   const auto raw_before = db::decisions(c, "", true);
   EXPECT_THROW(db::adjudicate(c, 0, ids[0], Verdict::Pass, {}, "", "dana"), db::AuditError);
@@ -406,11 +409,12 @@ TEST(AuditWorkflow, PartialJudgingAndUndefinedStatistics) {
   for (int i = 0; i <= 5; ++i) script.push_back(audit_decision(ids[i], "alice", Verdict::Pass));
   for (int i = 3; i <= 7; ++i) script.push_back(audit_decision(ids[i], "bob", Verdict::Pass));
   db::record_decisions(c, script);
-  // An audit decision on a later version is not part of the audit.
+  // An audit decision on a later version is refused: the audit judges first drafts only.
+  db::register_reviewer(c, "erin");
   db::add_correction(c, ids[3], "erin", db::current_version(c, ids[3])->content_json, "tidied");
   db::DecisionInput later = audit_decision(ids[3], "alice", Verdict::Reject, {"other"});
   later.version_no = 2;
-  db::record_decision(c, later);
+  EXPECT_THROW(db::record_decision(c, later), db::ReviewError);
 
   audit::AuditReportOptions ro;
   ro.bootstrap_B = 200;
@@ -419,7 +423,7 @@ TEST(AuditWorkflow, PartialJudgingAndUndefinedStatistics) {
   EXPECT_EQ(r.only_r1, (std::vector<std::string>{ids[0], ids[1], ids[2]}));
   EXPECT_EQ(r.only_r2, (std::vector<std::string>{ids[6], ids[7]}));
   EXPECT_EQ(r.judged_by_none, (std::vector<std::string>{ids[8], ids[9]}));
-  EXPECT_EQ(r.other_version_decisions, 1);
+  EXPECT_EQ(r.other_version_decisions, 0);
   EXPECT_EQ(r.agreement.table.a, 3);
   EXPECT_FALSE(r.agreement.kappa.defined);
   EXPECT_FALSE(r.agreement.positive_agreement.defined);
@@ -445,6 +449,7 @@ TEST(AuditWorkflow, PartialJudgingAndUndefinedStatistics) {
   EXPECT_FALSE(has_nan_or_inf(js));
   EXPECT_TRUE(audit::to_json(r)["agreement"]["kappa"]["value"].is_null());
 
+  db::register_reviewer(c, "dana");
   // Adjudication needs both verdicts.
   EXPECT_THROW(db::adjudicate(c, 0, ids[0], Verdict::Pass, {}, "", "dana"), db::AuditError);
 
@@ -466,7 +471,7 @@ TEST(AuditWorkflow, PartialJudgingAndUndefinedStatistics) {
   EXPECT_THROW(audit::build_audit_report(c, ro), db::AuditError);
 }
 
-TEST(AuditWorkflow, DatabaseWithoutAuditTablesGetsThemOnFirstUse) {
+TEST(AuditWorkflow, NewDatabaseHasTheAuditTables) {
   db::WorkDb w(testing::temp_dir("audit-empty") / "work.db");
   auto& c = w.conn();
   EXPECT_FALSE(db::latest_audit_sample(c));
@@ -474,7 +479,6 @@ TEST(AuditWorkflow, DatabaseWithoutAuditTablesGetsThemOnFirstUse) {
   EXPECT_TRUE(db::audit_samples(c).empty());
   EXPECT_THROW(audit::build_audit_report(c), db::AuditError);
   EXPECT_THROW(db::draw_audit_sample(c, sample_options(10, 1)), db::AuditError);  // empty pool
-  db::ensure_audit_schema(c);  // idempotent
   EXPECT_EQ(count(c, "SELECT COUNT(*) FROM audit_samples"), 0);
 }
 

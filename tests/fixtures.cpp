@@ -1,13 +1,16 @@
 #include "tests/fixtures.h"
 
+#include <sys/wait.h>
 #include <unistd.h>
 
+#include <cstdio>
 #include <cstdlib>
 #include <map>
 #include <mutex>
 
 #include "builder/build.h"
 #include "builder/synth/tree.h"
+#include "covlm/test_paths.h"
 
 namespace covlm::testing {
 namespace fs = std::filesystem;
@@ -76,6 +79,17 @@ fs::path drafted_work_db(const std::string& key, const synth::SynthOptions& opti
   }
   const fs::path out = temp_dir(copy_name) / "work.db";
   fs::copy_file(source, out);
+  return out;
+}
+
+std::string run_covlm(const std::string& args, int* exit_code, const std::string& prefix) {
+  const std::string cmd = prefix + "'" + COVLM_BINARY + "' " + args + " 2>&1";
+  FILE* p = popen(cmd.c_str(), "r");
+  std::string out;
+  char buf[4096];
+  while (size_t n = fread(buf, 1, sizeof buf, p)) out.append(buf, n);
+  const int st = pclose(p);
+  *exit_code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
   return out;
 }
 

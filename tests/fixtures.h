@@ -20,4 +20,8 @@ std::filesystem::path generated_tree(const std::string& key, const synth::SynthO
 std::filesystem::path drafted_work_db(const std::string& key, const synth::SynthOptions& options,
                                       const std::string& copy_name);
 
+// Runs the covlm binary with `args` (already quoted as the shell needs), stdout and stderr
+// together; `prefix` goes before the binary (e.g. a command that drops privileges).
+std::string run_covlm(const std::string& args, int* exit_code, const std::string& prefix = "");
+
 }  // namespace covlm::testing

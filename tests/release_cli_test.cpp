@@ -65,6 +65,7 @@ TEST(ReleaseCli, ReviewExportAndEvaluate) {
     passed = l4[0].item_id;
     rejected = l4[1].item_id;
   }
+  ASSERT_EQ((run("review register alice --work " + db, &rc), rc), 0);
   ASSERT_EQ((run("review mark " + passed + " --work " + db + " --reviewer alice --pass", &rc), rc), 0);
   ASSERT_EQ((run("review mark " + rejected + " --work " + db + " --reviewer alice --reject --category 3", &rc), rc), 0);
   out = run("export --work " + db + " --out '" + (dir / "rel").string() + "'", &rc);

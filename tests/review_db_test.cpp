@@ -62,6 +62,7 @@ DecisionInput mark(const std::string& item, const std::string& reviewer, Verdict
   d.reviewer = reviewer;
   d.verdict = v;
   d.categories = std::move(cats);
+  d.new_reviewer = true;
   return d;
 }
 
@@ -82,6 +83,8 @@ TEST(Review, StatusFollowsDecisionsCorrectionsAndRegeneration) {
   fixed["reason"] = "Corrected by the reviewer.";
   EXPECT_EQ(add_correction(w.conn(), item, "alice", fixed.dump(), "reason was wrong"), 2);
   EXPECT_EQ(item_status(w.conn(), item)->status, "pending");
+  EXPECT_EQ(current_version(w.conn(), item)->draft_status, "unchecked");
+  replace_checks(w.conn(), current_version(w.conn(), item)->version_id, {}, "passed");  // as the checks would
   record_decision(w.conn(), mark(item, "bob", Verdict::Pass));
   EXPECT_EQ(item_status(w.conn(), item)->status, "pass");
   EXPECT_EQ(decisions(w.conn(), item).back().round, 2);
@@ -232,16 +235,7 @@ TEST(Review, CheckoutAndMergeAppendAndReportConflicts) {
   EXPECT_EQ(again.already_present, 2);
 }
 
-std::string run(const std::string& args, int* rc) {
-  const std::string cmd = std::string("'") + COVLM_BINARY + "' " + args + " 2>&1";
-  FILE* p = popen(cmd.c_str(), "r");
-  std::string out;
-  char buf[4096];
-  while (size_t n = fread(buf, 1, sizeof buf, p)) out.append(buf, n);
-  const int st = pclose(p);
-  *rc = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return out;
-}
+std::string run(const std::string& args, int* rc) { return testing::run_covlm(args, rc); }
 
 TEST(ReviewCli, MarkImportStatusExportAndRegenerate) {
   const fs::path p = drafted_db("cli");
@@ -253,7 +247,9 @@ TEST(ReviewCli, MarkImportStatusExportAndRegenerate) {
   }
   const std::string db = " --work '" + p.string() + "'";
   int rc = 0;
-  std::string out = run("review mark " + l2 + db + " --reviewer alice --reject", &rc);
+  std::string out = run("review register alice bob carol" + db, &rc);
+  EXPECT_EQ(rc, 0) << out;
+  out = run("review mark " + l2 + db + " --reviewer alice --reject", &rc);
   EXPECT_NE(rc, 0);
   EXPECT_NE(out.find("needs at least one issue category"), std::string::npos) << out;
   out = run("review mark nope.L2" + db + " --reviewer alice --pass", &rc);

@@ -333,6 +333,7 @@ TEST_F(ReviewSheets, StatusFilterSelectsRejectedItems) {
     db::DecisionInput d;
     d.item_id = rejected;
     d.reviewer = "ana";
+    d.new_reviewer = true;
     d.verdict = db::Verdict::Reject;
     d.categories = {"5"};
     db::record_decision(w.conn(), d);

@@ -25,6 +25,8 @@
 #include "db/review_db.h"
 #include "db/work_db.h"
 #include "review/window/review_window.h"
+#include "db/audit_db.h"
+#include "review/window/correction.h"
 #include "tests/fixtures.h"
 
 namespace covlm::review {
@@ -61,6 +63,7 @@ ReviewWindowOptions options_for(const fs::path& db, const std::vector<std::strin
   o.work_db = db;
   o.spd_root = spd_root();
   o.reviewer = reviewer;
+  o.new_reviewer = true;
   o.item_ids = items;
   o.log = nullptr;
   return o;
@@ -210,6 +213,11 @@ TEST(ReviewController, RegenerateJumpAndAudit) {
   EXPECT_TRUE(decisions_of(w, "cy").empty());
 
   // The audit records apart, on version 1, and hides the review status.
+  db::AuditSampleOptions so;
+  so.n = 100000;  // the whole pool
+  so.seed = 1;
+  so.layers = {"L2", "L3", "L4"};
+  db::draw_audit_sample(w.conn(), so);
   ReviewWindowOptions ao = options_for(path, {items[1]}, "dee");
   ao.audit = true;
   ReviewController a(w, spd_root(), ao);
@@ -227,6 +235,109 @@ TEST(ReviewController, RegenerateJumpAndAudit) {
 
   EXPECT_THROW({ ReviewController r(w, spd_root(), options_for(path, {"val_000000.L9"}, "cy")); }, db::ReviewError);
   EXPECT_THROW({ ReviewController r(w, spd_root(), options_for(path, items, "no spaces")); }, db::ReviewError);
+}
+
+// Everything the sheet shows as text, to look for what the blind audit must not show.
+std::string sheet_words(const SheetData& d) {
+  std::string s = d.item_id + "\n" + d.layer + "\n" + d.status + "\n" + d.footer + "\n";
+  for (const auto& t : d.text) s += t.heading + ": " + t.body + "\n";
+  for (const auto& f : d.fields) s += f.key + ": " + f.value + "\n";
+  for (const auto& c : d.checks) s += c.name + ": " + c.message + "\n";
+  return s;
+}
+
+TEST(ReviewController, FailingVersionPassesOnlyWithAnOverrideNote) {
+  const fs::path path = fresh_db("override");
+  db::WorkDb w(path);
+  const auto items = three_items(w);
+  db::register_reviewer(w.conn(), "ana");
+  nlohmann::json bad = nlohmann::json::parse(db::current_version(w.conn(), items[0])->content_json);
+  bad.erase("ego_view");
+  const CorrectionResult r = save_correction(w, items[0], "ana", bad.dump(), "dropped a field");
+  ASSERT_TRUE(r.checked);
+  ASSERT_FALSE(r.passed);
+  ReviewController c(w, spd_root(), options_for(path, {items[0]}, "ana"));
+  EXPECT_FALSE(c.handle(ReviewInput::press(K::P)));
+  EXPECT_TRUE(c.message_is_error());
+  EXPECT_NE(c.message().find("fails its checks"), std::string::npos) << c.message();
+  EXPECT_TRUE(decisions_of(w, "ana").empty());
+  // O asks for the reason; Enter without one records nothing.
+  c.handle(ReviewInput::press(K::O));
+  c.handle(ReviewInput::typed(U'o'));
+  EXPECT_EQ(c.mode(), ReviewController::Mode::OverrideNote);
+  EXPECT_FALSE(c.handle(ReviewInput::press(K::Enter)));
+  EXPECT_TRUE(c.message_is_error());
+  EXPECT_TRUE(decisions_of(w, "ana").empty());
+  type(c, "said in the roadside view");
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::Enter)));
+  const auto ds = decisions_of(w, "ana");
+  ASSERT_EQ(ds.size(), 1u);
+  EXPECT_EQ(ds[0].verdict, "pass");
+  EXPECT_EQ(ds[0].version_no, 2);
+  EXPECT_EQ(ds[0].override_checks, "said in the roadside view");
+  EXPECT_EQ(ds[0].content_sha256, db::content_sha256(db::item_version(w.conn(), items[0], 2)->content_json));
+  EXPECT_EQ(db::item_status(w.conn(), items[0])->status, "pass");
+}
+
+TEST(ReviewController, BlindAuditShowsVersionOneOnlyWithoutEditOrOthers) {
+  const fs::path path = fresh_db("blind");
+  db::WorkDb w(path);
+  const auto items = three_items(w);
+  for (const char* n : {"bobby", "alice"}) db::register_reviewer(w.conn(), n);
+  db::AuditSampleOptions so;
+  so.n = 100000;
+  so.seed = 3;
+  so.layers = {"L2", "L3", "L4"};
+  const db::AuditSample sample = db::draw_audit_sample(w.conn(), so);
+  // Bobby corrects the first item and passes his version 2 in the main review.
+  nlohmann::json fixed = nlohmann::json::parse(db::current_version(w.conn(), items[1])->content_json);
+  fixed["reason"] = "corrected wording";
+  ASSERT_TRUE(save_correction(w, items[1], "bobby", fixed.dump(), "bobby's edit").passed);
+  db::DecisionInput d;
+  d.item_id = items[1];
+  d.reviewer = "bobby";
+  db::record_decision(w.conn(), d);
+
+  ReviewWindowOptions ao = options_for(path, {}, "alice");
+  ao.audit = true;
+  ReviewController a(w, spd_root(), ao);
+  EXPECT_EQ(a.size(), sample.items.size());  // the sample's items when none are named
+  ReviewController c(w, spd_root(), [&] {
+    ReviewWindowOptions o = options_for(path, {items[1]}, "alice");
+    o.audit = true;
+    return o;
+  }());
+  const SheetData& s = c.sheet();
+  EXPECT_EQ(s.status, "audit");
+  EXPECT_NE(s.layer.find("version 1"), std::string::npos) << s.layer;
+  const std::string words = sheet_words(s);
+  EXPECT_EQ(words.find("bobby"), std::string::npos) << words;
+  EXPECT_EQ(words.find("corrected"), std::string::npos) << words;
+  EXPECT_EQ(s.footer.find(" E edit"), std::string::npos) << s.footer;
+  // No edit, regenerate or override in the audit.
+  for (const K k : {K::E, K::G, K::O}) {
+    EXPECT_FALSE(c.handle(ReviewInput::press(k)));
+    EXPECT_EQ(c.mode(), ReviewController::Mode::Browse);
+    EXPECT_TRUE(c.message_is_error());
+  }
+  EXPECT_TRUE(db::open_regeneration_requests(w.conn()).empty());
+  EXPECT_EQ(db::current_version(w.conn(), items[1])->version_no, 2);
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::P)));
+  const auto ds = decisions_of(w, "alice", true);
+  ASSERT_EQ(ds.size(), 1u);
+  EXPECT_EQ(ds[0].version_no, 1);
+  EXPECT_EQ(ds[0].content_sha256, db::content_sha256(db::item_version(w.conn(), items[1], 1)->content_json));
+  EXPECT_TRUE(decisions_of(w, "alice", false).empty());
+  // An item outside every sample is refused in the audit.
+  db::Connection& conn = w.conn();
+  conn.exec("DELETE FROM audit_items WHERE item_id = '" + items[2] + "'");
+  EXPECT_THROW(
+      {
+        ReviewWindowOptions o = options_for(path, {items[2]}, "alice");
+        o.audit = true;
+        ReviewController r(w, spd_root(), o);
+      },
+      db::ReviewError);
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -418,6 +529,63 @@ TEST(ReviewWindowXvfb, KeysRecordTheExpectedDecisions) {
   EXPECT_EQ(db::item_status(w.conn(), items[2])->status, "pending");
 }
 
+// The blind audit under Xvfb: E and G do nothing, P records an audit decision on version 1
+// although a version 2 exists.
+TEST(ReviewWindowXvfb, BlindAuditKeysJudgeVersionOneOnly) {
+  if (!on_path("Xvfb") || !on_path("xdotool"))
+    GTEST_SKIP() << "needs Xvfb and xdotool on PATH (Debian: apt-get install xvfb xdotool)";
+  const fs::path path = fresh_db("xvfb-audit");
+  std::string item;
+  {
+    db::WorkDb w(path);
+    item = three_items(w)[1];
+    db::register_reviewer(w.conn(), "bobby");
+    db::AuditSampleOptions so;
+    so.n = 100000;
+    so.seed = 4;
+    so.layers = {"L2", "L3", "L4"};
+    db::draw_audit_sample(w.conn(), so);
+    nlohmann::json fixed = nlohmann::json::parse(db::current_version(w.conn(), item)->content_json);
+    fixed["reason"] = "bobby's wording";
+    ASSERT_TRUE(save_correction(w, item, "bobby", fixed.dump(), "").passed);
+  }
+  const fs::path logs = testing::temp_dir("review-window-xvfb-audit-logs");
+  Xvfb x(logs / "xvfb.log");
+  ASSERT_FALSE(x.display().empty()) << "Xvfb did not start: " << file_text(logs / "xvfb.log");
+  auto start_window = [&] {
+    return spawn({"/proc/self/exe", std::string("--gtest_filter=") + kChildTest},
+                 {{"DISPLAY", x.display()},
+                  {"LIBGL_ALWAYS_SOFTWARE", "1"},
+                  {"COVLM_REVIEW_WINDOW_DB", path.string()},
+                  {"COVLM_REVIEW_WINDOW_SPD", spd_root().string()},
+                  {"COVLM_REVIEW_WINDOW_ITEMS", item},
+                  {"COVLM_REVIEW_WINDOW_AUDIT", "1"}},
+                 logs / "window.log");
+  };
+  Spawned window;
+  window.pid = start_window();
+  XdoTool xdo(x.display(), logs / "xdotool.log");
+  auto context = [&] { return "window log:\n" + file_text(logs / "window.log") + "\nxdotool log:\n" + file_text(logs / "xdotool.log"); };
+  ASSERT_TRUE(xdo.wait_title("^covlm review - xvfb-ana - .*\\(1/1\\)$")) << context();
+  ASSERT_TRUE(xdo.keys({"e", "Escape"})) << context();  // Escape would quit: the editor must not have opened
+  ASSERT_EQ(window.wait_for(10), 0) << context();
+  window.pid = start_window();
+  ASSERT_TRUE(xdo.wait_title("^covlm review - xvfb-ana - .*\\(1/1\\)$")) << context();
+  ASSERT_TRUE(xdo.keys({"g", "Return", "p", "q"})) << context();
+  ASSERT_EQ(window.wait_for(10), 0) << context();
+
+  db::WorkDb w(path);
+  EXPECT_EQ(db::current_version(w.conn(), item)->version_no, 2);
+  EXPECT_TRUE(db::open_regeneration_requests(w.conn()).empty());
+  EXPECT_TRUE(decisions_of(w, "xvfb-ana", false).empty());
+  const auto ds = decisions_of(w, "xvfb-ana", true);
+  ASSERT_EQ(ds.size(), 1u) << context();
+  EXPECT_EQ(ds[0].verdict, "pass");
+  EXPECT_EQ(ds[0].version_no, 1);
+  EXPECT_EQ(ds[0].source, "window");
+  EXPECT_EQ(ds[0].content_sha256, db::content_sha256(db::item_version(w.conn(), item, 1)->content_json));
+}
+
 TEST(ReviewWindowChild, RunsTheWindowWhenLaunchedByTheXvfbTest) {
   const char* db = std::getenv("COVLM_REVIEW_WINDOW_DB");
   if (!db) GTEST_SKIP() << "the window process of ReviewWindowXvfb; runs only when that test starts it";
@@ -425,6 +593,8 @@ TEST(ReviewWindowChild, RunsTheWindowWhenLaunchedByTheXvfbTest) {
   o.work_db = db;
   o.spd_root = std::getenv("COVLM_REVIEW_WINDOW_SPD");
   o.reviewer = "xvfb-ana";
+  o.new_reviewer = true;
+  o.audit = std::getenv("COVLM_REVIEW_WINDOW_AUDIT") != nullptr;
   std::stringstream ss(std::getenv("COVLM_REVIEW_WINDOW_ITEMS"));
   for (std::string id; std::getline(ss, id, ',');) o.item_ids.push_back(id);
   o.log = stderr;

@@ -24,7 +24,7 @@
 namespace covlm::audit {
 
 struct AuditReportOptions {
-  std::int64_t sample_id = 0;          // 0: the latest sample
+  std::int64_t sample_id = 0;          // 0: the first sample drawn
   std::vector<std::string> reviewers;  // R1, R2; empty: the two with audit decisions on the sample
   std::uint64_t bootstrap_seed = 1;
   int bootstrap_B = 2000;

@@ -429,7 +429,7 @@ SheetData sheet_for_item(FrameSheetCache& cache, db::WorkDb& db, const fs::path&
 }
 
 SheetData sheet_for_item(FrameSheetCache& cache, db::WorkDb& db, const fs::path& spd_root, const db::ItemStatus& st,
-                         const std::string& footer) {
+                         const std::string& footer, int version_no) {
   SheetData d;
   d.item_id = st.item_id;
   d.status = st.status;
@@ -438,7 +438,8 @@ SheetData sheet_for_item(FrameSheetCache& cache, db::WorkDb& db, const fs::path&
   const drafts::FrameContext& ctx = *in.context;
   fill_frame_parts(d, in);
 
-  const auto v = db::current_version(db.conn(), st.item_id);
+  const auto v = version_no > 0 ? db::item_version(db.conn(), st.item_id, version_no)
+                                 : db::current_version(db.conn(), st.item_id);
   d.layer = st.layer + (v ? ", version " + std::to_string(v->version_no) : ", no version");
   const json content = v ? parse_content(v->content_json) : json::object();
 
@@ -593,8 +594,8 @@ SheetsReport render_review_sheets(const SheetsOptions& o) {
   std::error_code ec;
   if (!fs::is_regular_file(o.work_db, ec)) throw std::runtime_error("no work database at " + o.work_db.string());
   if (o.out.empty()) throw std::runtime_error("no output folder given");
-  // Only reads, so the cheaper durability; decisions are never written here.
-  db::WorkDb db(o.work_db, db::Durability::Normal);
+  // Only reads: opened read-only, so a read-only database (or folder) can be rendered.
+  db::WorkDb db(o.work_db, db::Connection::ReadOnly{});
   const fs::path root = o.spd_root.empty() ? recorded_spd_root(db) : o.spd_root;
   fs::create_directories(o.out);
 

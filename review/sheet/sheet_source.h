@@ -69,8 +69,9 @@ class FrameSheetCache {
 // db::ReviewError for an unknown item.
 SheetData sheet_for_item(FrameSheetCache& cache, db::WorkDb& db, const std::filesystem::path& spd_root,
                          const std::string& item_id, const std::string& footer = "");
+// `version_no` 0 shows the current version; the blind audit passes 1.
 SheetData sheet_for_item(FrameSheetCache& cache, db::WorkDb& db, const std::filesystem::path& spd_root,
-                         const db::ItemStatus& status, const std::string& footer = "");
+                         const db::ItemStatus& status, const std::string& footer = "", int version_no = 0);
 
 // All the L3 (QA) records of a frame on one sheet: each record's question, answer, reason and
 // status as a text block, the rule-computed answers as fields, the failed checks, the boxes of

@@ -29,7 +29,9 @@
 #include "builder/drafts/prompts.h"
 #include "builder/layers/templates.h"
 #include "builder/paths.h"
+#include "db/audit_db.h"
 #include "db/drafts_db.h"
+#include "review/window/correction.h"
 
 namespace covlm::review {
 namespace fs = std::filesystem;
@@ -38,7 +40,8 @@ using nlohmann::json;
 namespace {
 
 constexpr const char* kKeyHelp =
-    "P pass  R reject  E edit  G regenerate  N/Right next  B/Left back  J jump  Q quit";
+    "P pass  O pass over failing checks  R reject  E edit  G regenerate  N/Right next  B/Left back  J jump  Q quit";
+constexpr const char* kAuditKeyHelp = "P pass  R reject  N/Right next  B/Left back  J jump  Q quit";
 
 void append_utf8(std::string& s, char32_t c) {
   if (c < 0x80) {
@@ -81,15 +84,22 @@ std::string trimmed(const std::string& s) {
 ReviewController::ReviewController(db::WorkDb& db, fs::path spd_root, const ReviewWindowOptions& o)
     : db_(db), spd_root_(std::move(spd_root)), reviewer_(o.reviewer), audit_(o.audit), cache_(3) {
   db::Connection& c = db_.conn();
-  db::register_reviewer(c, reviewer_);
+  if (o.new_reviewer) db::register_reviewer(c, reviewer_, /*allow_similar=*/true);
+  else db::require_reviewer(c, reviewer_);
   category_list_ = db::issue_categories(c);
-  if (o.item_ids.empty()) {
+  std::vector<std::string> ids = o.item_ids;
+  if (audit_ && ids.empty())
+    for (const auto& it : db::require_audit_sample(c, o.audit_sample).items) ids.push_back(it.item_id);
+  if (audit_)
+    for (const auto& id : ids)
+      if (!db::is_in_audit_sample(c, id)) throw db::ReviewError("item '" + id + "' is in no audit sample");
+  if (ids.empty()) {
     for (auto& st : db::item_statuses(c, o.filter))
       if (st.version_no > 0) queue_.push_back({std::move(st), false, {}});
   } else {
     std::map<std::string, db::ItemStatus> all;
     for (auto& st : db::item_statuses(c)) all.emplace(st.item_id, std::move(st));
-    for (const auto& id : o.item_ids) {
+    for (const auto& id : ids) {
       auto it = all.find(id);
       if (it == all.end()) throw db::ReviewError("unknown item '" + id + "'");
       queue_.push_back({it->second, false, {}});
@@ -143,7 +153,8 @@ void ReviewController::load_current() {
   e.loaded = true;
   try {
     if (auto st = db::item_status(db_.conn(), e.status.item_id)) e.status = *st;
-    e.sheet = sheet_for_item(cache_, db_, spd_root_, e.status);
+    // Blind: the audit sees the first draft only, never a correction made since.
+    e.sheet = sheet_for_item(cache_, db_, spd_root_, e.status, "", audit_ ? 1 : 0);
   } catch (const std::exception& ex) {
     e.sheet = SheetData{};
     e.sheet.item_id = e.status.item_id;
@@ -164,7 +175,7 @@ const SheetData& ReviewController::sheet() {
   }
   load_current();
   SheetData& s = current().sheet;
-  s.footer = progress_text() + "   |   " + kKeyHelp;
+  s.footer = progress_text() + "   |   " + (audit_ ? kAuditKeyHelp : kKeyHelp);
   return s;
 }
 
@@ -189,21 +200,18 @@ bool ReviewController::advance() {
   return true;
 }
 
+// The version on screen: the audit's sheet shows version 1, the review's the current one.
 std::optional<int> ReviewController::decision_version(const Entry& e) {
-  if (!audit_) return e.status.version_no;
-  // The audit judges first drafts; the sheet shows the current version only, so a later
-  // version on screen would be judged under the wrong number.
-  if (e.status.version_no != 1) {
-    set_message("the audit judges version 1, but " + e.status.item_id + " is at version " +
-                    std::to_string(e.status.version_no) + "; skip it (N)",
-                true);
+  if (audit_) return 1;
+  if (e.status.version_no < 1) {
+    set_message(e.status.item_id + " has no version to judge", true);
     return std::nullopt;
   }
-  return 1;
+  return e.status.version_no;
 }
 
 // Pass and reject alike: the decision on the version shown, committed before anything moves on.
-bool ReviewController::record(const Entry& e, int version, db::Verdict verdict) {
+bool ReviewController::record(const Entry& e, int version, db::Verdict verdict, const std::string& override_note) {
   db::DecisionInput d;
   d.item_id = e.status.item_id;
   d.reviewer = reviewer_;
@@ -215,6 +223,10 @@ bool ReviewController::record(const Entry& e, int version, db::Verdict verdict) 
   d.source = "window";
   d.version_no = version;
   d.audit = audit_;
+  d.override_checks = override_note;
+  // The hash of the text on screen: if another process added a version meanwhile, the
+  // decision still names the text this reviewer saw.
+  if (const auto v = db::item_version(db_.conn(), d.item_id, version)) d.content_sha256 = db::content_sha256(v->content_json);
   try {
     db::record_decision(db_.conn(), d);
   } catch (const std::exception& ex) {
@@ -229,9 +241,34 @@ bool ReviewController::commit_pass() {
   load_current();
   Entry& e = current();
   const auto v = decision_version(e);
-  if (!v || !record(e, *v, db::Verdict::Pass)) return false;
+  if (!v) return false;
+  if (!audit_ && e.status.draft_status != "passed") {
+    set_message(e.status.item_id + " version " + std::to_string(*v) +
+                    (e.status.draft_status == "unchecked" ? std::string(" has not been checked")
+                                                          : std::string(" fails its checks")) +
+                    ": not passed; O passes it with an override note",
+                true);
+    return false;
+  }
+  if (!record(e, *v, db::Verdict::Pass)) return false;
   ++passes_;
   set_message("pass recorded for " + e.status.item_id + " (version " + std::to_string(*v) + ")", false);
+  return advance();
+}
+
+bool ReviewController::commit_override() {
+  load_current();
+  Entry& e = current();
+  const std::string why = trimmed(text_);
+  if (why.empty()) {
+    set_message("an override needs a note saying why the failing checks do not matter", true);
+    return false;
+  }
+  const auto v = decision_version(e);
+  if (!v || !record(e, *v, db::Verdict::Pass, why)) return false;
+  ++passes_;
+  mode_ = Mode::Browse;
+  set_message("pass with override recorded for " + e.status.item_id + " (version " + std::to_string(*v) + ")", false);
   return advance();
 }
 
@@ -272,23 +309,6 @@ void ReviewController::begin_edit() {
               false);
 }
 
-namespace {
-
-// What the checks need besides the frame: loaded on the first correction, kept for the session.
-struct CheckInputs {
-  Rules rules;
-  TemplateSet templates;
-  drafts::PromptSet prompts;
-};
-
-const CheckInputs& check_inputs() {
-  static const CheckInputs inputs{load_rules(default_rules_path()), load_templates(templates_dir()),
-                                  drafts::load_prompts(drafts::default_prompts_path())};
-  return inputs;
-}
-
-}  // namespace
-
 bool ReviewController::commit_edit() {
   json content;
   try {
@@ -304,31 +324,27 @@ bool ReviewController::commit_edit() {
     return false;
   }
   const Entry& e = current();
-  int version = 0;
+  CorrectionResult r;
   try {
-    version = db::add_correction(db_.conn(), e.status.item_id, reviewer_, content.dump(), "edited in the review window");
+    const drafts::FrameContext* ctx = nullptr;
+    try {
+      ctx = cache_.frame(db_, spd_root_, e.status.sample_id).context.get();
+    } catch (const std::exception&) {
+      // save_correction loads the frame itself.
+    }
+    r = save_correction(db_, e.status.item_id, reviewer_, content.dump(), "edited in the review window", ctx);
   } catch (const std::exception& ex) {
     set_message(std::string("not saved: ") + ex.what(), true);
     return false;
   }
+  const int version = r.version_no;
   mode_ = Mode::Browse;
   edit_error_.clear();
-  std::string checked = "checks run";
-  // The correction is stored first: a check that cannot run must not cost the reviewer's edit.
-  try {
-    const CheckInputs& in = check_inputs();
-    const FrameSheetInputs& frame = cache_.frame(db_, spd_root_, e.status.sample_id);
-    const CdqaItem* item = nullptr;
-    for (const auto& c : frame.context->cdqa)
-      if (c.template_id == e.status.template_id) item = &c;
-    const auto ev = drafts::recheck(e.status.layer, content, *frame.context, item,
-                                    in.templates.find(e.status.template_id), in.prompts, in.rules);
-    if (const auto v = db::current_version(db_.conn(), e.status.item_id); v && v->version_no == version)
-      db::replace_checks(db_.conn(), v->version_id, ev.checks, ev.passed() ? "passed" : "failed_checks");
-    checked = ev.passed() ? "checks pass" : std::to_string(ev.failures.size()) + " check failures";
-  } catch (const std::exception& ex) {
-    checked = std::string("checks not run: ") + ex.what();
-  }
+  std::size_t failed = 0;
+  for (const auto& c : r.checks) failed += c.passed ? 0 : 1;
+  const std::string checked = !r.checked ? "checks not run: " + r.error
+                              : r.passed ? std::string("checks pass")
+                                         : std::to_string(failed) + " check(s) fail: it needs an override to pass";
   invalidate_current();
   set_message("saved " + e.status.item_id + " as version " + std::to_string(version) + " (" + checked +
                   "); judge it again",
@@ -373,6 +389,10 @@ bool ReviewController::commit_jump() {
     set_message("no item '" + t + "'", true);
     return false;
   }
+  if (audit_ && !db::is_in_audit_sample(db_.conn(), t)) {
+    set_message(t + " is in no audit sample", true);
+    return false;
+  }
   const size_t at = queue_.empty() ? 0 : index_ + 1;
   queue_.insert(queue_.begin() + static_cast<std::ptrdiff_t>(at), Entry{*st, false, {}});
   set_message(t + " added to this queue", false);
@@ -388,7 +408,7 @@ bool ReviewController::handle(const ReviewInput& in) {
   if (in.character != 0) {
     const char32_t swallow = std::exchange(swallow_char_, 0);
     if (swallow != 0 && (in.character == swallow || in.character == swallow - 32)) return false;
-    if (mode_ == Mode::RejectNote || mode_ == Mode::RegenerateNote || mode_ == Mode::Jump)
+    if (mode_ == Mode::RejectNote || mode_ == Mode::RegenerateNote || mode_ == Mode::Jump || mode_ == Mode::OverrideNote)
       append_utf8(text_, in.character);
     return false;
   }
@@ -396,14 +416,28 @@ bool ReviewController::handle(const ReviewInput& in) {
   const bool empty = queue_.empty();
   switch (mode_) {
     case Mode::Browse:
+      if (audit_ && (in.key == K::E || in.key == K::G || in.key == K::O)) {
+        set_message("the audit judges the first draft as it is: no edit, regenerate or override here", true);
+        return false;
+      }
       switch (in.key) {
         case K::P: return empty ? false : commit_pass();
+        case K::O:
+          if (empty) return false;
+          load_current();
+          mode_ = Mode::OverrideNote;
+          text_.clear();
+          swallow_char_ = U'o';
+          set_message("pass " + item_id() + " over its failing checks: say why, Enter confirms, Esc cancels", false);
+          return false;
         case K::R:
           if (empty) return false;
           load_current();
           mode_ = Mode::Categories;
           categories_.clear();
-          set_message("reject " + item_id() + ": 1-6 toggle categories, Enter confirms, Esc cancels", false);
+          set_message("reject " + item_id() + ": " + db::issue_category_numbers() +
+                          " toggle categories, Enter confirms, Esc cancels",
+                      false);
           return false;
         case K::E:
           if (!empty) begin_edit();
@@ -442,7 +476,7 @@ bool ReviewController::handle(const ReviewInput& in) {
         if (!categories_.erase(in.digit)) categories_.insert(in.digit);
       } else if (in.key == K::Enter) {
         if (categories_.empty()) {
-          set_message("a reject needs at least one category: press 1-6", true);
+          set_message("a reject needs at least one category: press " + db::issue_category_numbers(), true);
           return false;
         }
         mode_ = Mode::RejectNote;
@@ -456,13 +490,18 @@ bool ReviewController::handle(const ReviewInput& in) {
     case Mode::RejectNote:
     case Mode::RegenerateNote:
     case Mode::Jump:
+    case Mode::OverrideNote:
       if (in.key == K::Enter) {
         return mode_ == Mode::RejectNote       ? commit_reject()
                : mode_ == Mode::RegenerateNote ? commit_regeneration()
+               : mode_ == Mode::OverrideNote   ? commit_override()
                                                : commit_jump();
       }
       if (in.key == K::Escape) {
-        set_message(mode_ == Mode::RejectNote ? "reject cancelled" : mode_ == Mode::Jump ? "" : "regeneration cancelled",
+        set_message(mode_ == Mode::RejectNote     ? "reject cancelled"
+                    : mode_ == Mode::Jump         ? ""
+                    : mode_ == Mode::OverrideNote ? "override cancelled"
+                                                  : "regeneration cancelled",
                     false);
         mode_ = Mode::Browse;
       } else if (in.key == K::Backspace) {
@@ -553,6 +592,7 @@ std::optional<ReviewInput> translate_key(int key, int action, int mods) {
   if (key >= GLFW_KEY_KP_0 && key <= GLFW_KEY_KP_9) return ReviewInput::number(key - GLFW_KEY_KP_0);
   switch (key) {
     case GLFW_KEY_P: return ReviewInput::press(K::P, ctrl);
+    case GLFW_KEY_O: return ReviewInput::press(K::O, ctrl);
     case GLFW_KEY_R: return ReviewInput::press(K::R, ctrl);
     case GLFW_KEY_E: return ReviewInput::press(K::E, ctrl);
     case GLFW_KEY_G: return ReviewInput::press(K::G, ctrl);
@@ -705,14 +745,18 @@ bool draw_overlay(ReviewController& c, ImVec2 size, ImFont* bold, bool focus_edi
                   on ? std::optional<ImU32>(kErrorRed) : std::nullopt);
       }
       ImGui::Spacing();
-      text_line("1-6 toggle, Enter confirms, Esc cancels");
+      text_line(db::issue_category_numbers() + " toggle, Enter confirms, Esc cancels");
       ImGui::End();
       return false;
     case Mode::RejectNote:
     case Mode::RegenerateNote:
-    case Mode::Jump: {
+    case Mode::Jump:
+    case Mode::OverrideNote: {
       begin_panel("##text", centre, ImVec2(0.5f, 0.5f));
-      if (c.mode() == Mode::RejectNote) {
+      if (c.mode() == Mode::OverrideNote) {
+        title("Pass " + c.item_id() + " although its checks fail");
+        text_line("Why the failing checks do not matter (recorded with the pass); Enter confirms, Esc cancels");
+      } else if (c.mode() == Mode::RejectNote) {
         std::string cats;
         for (int n : c.categories()) cats += (cats.empty() ? "" : ", ") + std::to_string(n);
         title("Reject " + c.item_id() + " (categories " + cats + ")");

@@ -3,10 +3,15 @@
 // reviewer's progress, the key help, the mode prompts and errors. Decisions go through
 // db::record_decision (as `review mark` does) and are committed before the next item is shown.
 //
-// Keys: P pass; R reject (1-6 toggle categories, Enter confirms, then an optional note, Enter
-// commits; Esc cancels); E edit the annotation JSON (Ctrl+Enter saves a corrected version, Esc
-// cancels); G regenerate (a note for the drafter, Enter queues it); N / Right next; B / Left
-// back; J jump (an item id or a 1-based index, Enter goes); Q / Escape quit.
+// Keys: P pass; O pass a version that fails its checks (a note saying why, Enter confirms); R
+// reject (the category digits toggle categories, Enter confirms, then an optional note, Enter
+// commits; Esc cancels); E edit the annotation JSON (Ctrl+Enter saves a corrected version and
+// runs the checks on it, Esc cancels); G regenerate (a note for the drafter, Enter queues it);
+// N / Right next; B / Left back; J jump (an item id or a 1-based index, Enter goes); Q / Escape
+// quit.
+//
+// The blind audit (--audit) shows each sampled item's version 1 and nothing later, has no edit,
+// regenerate or override, and shows no review status, no other reviewer's name or decision.
 //
 // The key handling lives in ReviewController, which knows nothing of GLFW, so it can be driven
 // directly; the window feeds it the keys and characters it receives, in order.
@@ -31,12 +36,14 @@ namespace covlm::review {
 struct ReviewWindowOptions {
   std::filesystem::path work_db;
   std::filesystem::path spd_root;  // empty: the work database's meta spd_root
-  std::string reviewer;            // registered on start; [A-Za-z0-9._-]{1,64}
+  std::string reviewer;            // must be registered, unless new_reviewer
+  bool new_reviewer = false;       // register the name (even one close to a registered name)
   db::StatusFilter filter;         // used when item_ids is empty
   std::vector<std::string> item_ids;  // explicit order; empty = the filter's items
   // The blind audit: decisions recorded with audit = true on version 1, the item's review
-  // status hidden.
+  // status hidden. Without item_ids, the items of audit_sample (0: the first sample drawn).
   bool audit = false;
+  std::int64_t audit_sample = 0;
   int width = 1600, height = 900;
   FILE* log = stderr;  // errors and a summary line at the end; nullptr for silence
 };
@@ -45,7 +52,7 @@ struct ReviewWindowOptions {
 // a typed character.
 struct ReviewInput {
   enum class Key {
-    None, P, R, E, G, N, B, J, Q, Left, Right, Enter, Escape, Backspace, Digit,
+    None, P, O, R, E, G, N, B, J, Q, Left, Right, Enter, Escape, Backspace, Digit,
   };
   Key key = Key::None;
   bool ctrl = false;
@@ -59,10 +66,11 @@ struct ReviewInput {
 
 class ReviewController {
  public:
-  enum class Mode { Browse, Categories, RejectNote, Edit, RegenerateNote, Jump };
+  enum class Mode { Browse, Categories, RejectNote, Edit, RegenerateNote, Jump, OverrideNote };
 
-  // Reads the queue (explicit ids, or the filter's drafted items) and the reviewer's earlier
-  // decisions on it. Throws db::ReviewError for an unknown item id or a bad reviewer name.
+  // Reads the queue (explicit ids, the audit sample's items, or the filter's drafted items) and
+  // the reviewer's earlier decisions on it. Throws db::ReviewError for an unknown item id, an
+  // audit item outside the sample, or an unregistered reviewer name.
   ReviewController(db::WorkDb& db, std::filesystem::path spd_root, const ReviewWindowOptions& options);
 
   // Applies one input. Returns true when the item on screen changes: the caller draws it before
@@ -85,6 +93,7 @@ class ReviewController {
   const std::string& edit_error() const { return edit_error_; }
   const std::string& message() const { return message_; }
   bool message_is_error() const { return message_error_; }
+  bool audit() const { return audit_; }
 
   // "item 3 / 40 | reviewer ana | done 2 / 40 | session 1 pass, 1 reject"
   std::string progress_text() const;
@@ -104,8 +113,9 @@ class ReviewController {
   bool go_to(size_t i);
   bool advance();
   void set_message(std::string m, bool error);
-  bool record(const Entry& e, int version, db::Verdict verdict);
+  bool record(const Entry& e, int version, db::Verdict verdict, const std::string& override_note = "");
   bool commit_pass();
+  bool commit_override();
   bool commit_reject();
   bool commit_edit();
   bool commit_regeneration();

@@ -1,0 +1,39 @@
+// Decisions as files: reading a JSONL or CSV decision file for `review import`, and writing the
+// decisions as JSONL or CSV (`review export-decisions`) in the form the reader takes back.
+//
+// Fields (JSONL keys, CSV header names; only item_id and verdict are required):
+//   item_id, reviewer, verdict (pass | reject), categories (a list, or "2;3" in one field), note,
+//   decided_at, version (default: the current version; the audit: 1), content_sha256 (the
+//   text judged; must be that version's), override_checks, uid (a decision already stored is
+//   skipped, so importing a file twice changes nothing). round and source are written, ignored
+//   on reading. A UTF-8 byte-order mark is skipped.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "db/review_db.h"
+
+namespace covlm::db {
+
+struct DecisionFile {
+  std::vector<DecisionInput> decisions;  // each with where = "file:line"
+  std::vector<std::string> errors;       // "file:line: ..." for rows that could not be read
+};
+
+// Rows without a reviewer get `default_reviewer`. Rows without a uid or a time get a uid from
+// the file's bytes and the line, so the same file imported twice is one import.
+DecisionFile read_decision_file(const std::string& path, const std::string& default_reviewer, bool audit);
+
+struct ImportReport {
+  int64_t imported = 0, already_present = 0;
+};
+// Reads and records the file all or nothing; throws ReviewError listing every bad row
+// (file:line), both unreadable rows and refused decisions.
+ImportReport import_decision_file(Connection& c, const std::string& path, const std::string& default_reviewer,
+                                  bool audit, bool new_reviewers);
+
+// "jsonl" or "csv", oldest first.
+std::string decisions_text(const std::vector<Decision>& ds, const std::string& format);
+
+}  // namespace covlm::db

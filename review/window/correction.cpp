@@ -1,0 +1,67 @@
+#include "review/window/correction.h"
+
+#include <nlohmann/json.hpp>
+
+#include "builder/drafts/evaluate.h"
+#include "builder/drafts/prompts.h"
+#include "builder/layers/templates.h"
+#include "builder/paths.h"
+#include "builder/rules.h"
+#include "db/review_db.h"
+
+namespace covlm::review {
+namespace {
+
+using json = nlohmann::json;
+
+// What the checks need besides the frame: loaded on the first correction, kept for the process.
+struct CheckInputs {
+  Rules rules;
+  TemplateSet templates;
+  drafts::PromptSet prompts;
+};
+
+const CheckInputs& check_inputs() {
+  static const CheckInputs inputs{load_rules(default_rules_path()), load_templates(templates_dir()),
+                                  drafts::load_prompts(drafts::default_prompts_path())};
+  return inputs;
+}
+
+}  // namespace
+
+CorrectionResult save_correction(db::WorkDb& db, const std::string& item_id, const std::string& reviewer,
+                                 const std::string& content_json, const std::string& note,
+                                 const drafts::FrameContext* context) {
+  const json content = json::parse(content_json, nullptr, false);
+  if (!content.is_object()) throw db::ReviewError("the correction of '" + item_id + "' is not a JSON object");
+  CorrectionResult r;
+  r.version_no = db::add_correction(db.conn(), item_id, reviewer, content.dump(), note);
+  try {
+    const auto it = db::item_status(db.conn(), item_id);
+    std::unique_ptr<drafts::FrameContext> loaded;
+    if (!context) {
+      for (const auto& f : db.frames())
+        if (f.sample_id == it->sample_id) loaded = drafts::load_frame_context(db, f);
+      if (!loaded) throw std::runtime_error("frame " + it->sample_id + " is not in the work database");
+      context = loaded.get();
+    }
+    const CheckInputs& in = check_inputs();
+    const CdqaItem* cdqa = nullptr;
+    for (const auto& c : context->cdqa)
+      if (c.template_id == it->template_id) cdqa = &c;
+    const auto ev = drafts::recheck(it->layer, content, *context, cdqa, in.templates.find(it->template_id), in.prompts,
+                                    in.rules);
+    const auto v = db::current_version(db.conn(), item_id);
+    if (!v || v->version_no != r.version_no)
+      throw std::runtime_error("version " + std::to_string(r.version_no) + " was superseded before its checks ran");
+    db::replace_checks(db.conn(), v->version_id, ev.checks, ev.passed() ? "passed" : "failed_checks");
+    r.checked = true;
+    r.passed = ev.passed();
+    r.checks = ev.checks;
+  } catch (const std::exception& e) {
+    r.error = e.what();
+  }
+  return r;
+}
+
+}  // namespace covlm::review

@@ -1,0 +1,30 @@
+// A reviewer's correction, from the window (E) or `covlm review correct`: stored as a new version
+// first (a check that cannot run must not cost the edit), then every check runs on it and the
+// results are stored with it. A correction that fails a check is kept, marked failed_checks, and
+// can only be passed with an override (db/review_db.h).
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "builder/drafts/context.h"
+#include "db/drafts_db.h"
+#include "db/work_db.h"
+
+namespace covlm::review {
+
+struct CorrectionResult {
+  int version_no = 0;
+  bool checked = false;  // the checks ran (else draft_status stays "unchecked")
+  bool passed = false;
+  std::vector<db::CheckRecord> checks;
+  std::string error;     // why the checks could not run
+};
+
+// `context` is the item's frame, when the caller has it loaded; null loads it. Throws
+// db::ReviewError for bad input (nothing stored then).
+CorrectionResult save_correction(db::WorkDb& db, const std::string& item_id, const std::string& reviewer,
+                                 const std::string& content_json, const std::string& note,
+                                 const drafts::FrameContext* context = nullptr);
+
+}  // namespace covlm::review

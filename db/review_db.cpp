@@ -268,9 +268,14 @@ void migrate_review_v5(Connection& c) {
       s.bind(1, k.number).bind(2, k.key).bind(3, k.label).run();
     }
   }
+  // Like the other steps, safe to run on a file that already has some of it (a database whose
+  // user_version was set back, or one that a newer toolkit migrated).
+  for (const char* column : {"content_sha256", "override_checks"}) {
+    Statement has(c, "SELECT 1 FROM pragma_table_info('decisions') WHERE name = ?");
+    has.bind(1, column);
+    if (!has.step()) c.exec(std::string("ALTER TABLE decisions ADD COLUMN ") + column + " TEXT NOT NULL DEFAULT ''");
+  }
   c.exec(R"sql(
-ALTER TABLE decisions ADD COLUMN content_sha256 TEXT NOT NULL DEFAULT '';
-ALTER TABLE decisions ADD COLUMN override_checks TEXT NOT NULL DEFAULT '';
 CREATE TABLE IF NOT EXISTS review_conflicts(
   conflict_id INTEGER PRIMARY KEY,
   item_id TEXT NOT NULL,
@@ -291,7 +296,7 @@ CREATE TABLE IF NOT EXISTS review_conflicts(
                    "ON v.item_id = d.item_id AND v.version_no = d.version_no");
     while (s.step()) hashes.emplace_back(s.int64(0), content_sha256(s.text(1)));
   }
-  Statement u(c, "UPDATE decisions SET content_sha256 = ? WHERE decision_id = ?");
+  Statement u(c, "UPDATE decisions SET content_sha256 = ? WHERE decision_id = ? AND content_sha256 = ''");
   for (const auto& [id, h] : hashes) {
     ResetGuard g(u);
     u.bind(1, h).bind(2, id).run();

@@ -18,16 +18,7 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
-std::string run(const std::string& args, int* rc) {
-  const std::string cmd = std::string("'") + COVLM_BINARY + "' " + args + " 2>&1";
-  FILE* p = popen(cmd.c_str(), "r");
-  std::string out;
-  char buf[4096];
-  while (size_t n = fread(buf, 1, sizeof buf, p)) out.append(buf, n);
-  const int st = pclose(p);
-  *rc = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return out;
-}
+std::string run(const std::string& args, int* rc) { return testing::run_covlm(args, rc); }
 
 std::vector<json> read_jsonl(const fs::path& p) {
   std::ifstream in(p);

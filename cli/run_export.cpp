@@ -2,10 +2,8 @@
 
 #include <cstdio>
 #include <filesystem>
-#include <map>
 
 #include "cli/commands.h"
-#include "db/review_db.h"
 #include "db/work_db.h"
 #include "exports/release.h"
 
@@ -44,17 +42,8 @@ int RunExport(int argc, char** argv) {
     return 0;
   }
 
-  std::map<std::string, std::string> status;
-  {
-    db::WorkDb wdb(o.work_db);
-    for (const auto& s : db::item_statuses(wdb.conn())) status[s.item_id] = s.status == "pass" ? "pass"
-                                                                           : s.status == "pending" ? "pending"
-                                                                                                   : "reject";
-  }
-  o.review_status = [&status](const db::ItemVersion& v) {
-    auto it = status.find(v.item_id);
-    return it == status.end() ? std::string("pending") : it->second;
-  };
+  // Read inside the release's snapshot, with the versions they judge.
+  o.review_decisions = true;
   const exports::ReleaseReport r = exports::write_release(o);
   for (const auto& w : r.warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
   std::printf("release %s: %d frames, %d CP examples; exported L2 %d, L3 %d records, L4 %d (%d left out by review, "

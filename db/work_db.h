@@ -17,13 +17,17 @@
 
 namespace covlm::db {
 
-inline constexpr int kSchemaVersion = 4;
+inline constexpr int kSchemaVersion = 5;
 
 class WorkDb {
  public:
   // Creates the file and the schema if needed; migrates older schemas; refuses newer ones.
   explicit WorkDb(const std::filesystem::path& path, Durability durability = Durability::Full);
-  Connection& conn() { return conn_; }
+  // For commands that only read (status, sheets, export, stats, the audit report, eval): opens
+  // read-only (Connection::ReadOnly), so a read-only file in a read-only folder can be read. An
+  // older schema is migrated first when the file can be written, else refused naming the file.
+  WorkDb(const std::filesystem::path& path, Connection::ReadOnly);
+  Connection& conn() { return *conn_; }
 
   // Key/value provenance (toolkit version, rules version and hash, source root, split file).
   void set_meta(const std::string& key, const std::string& value);
@@ -64,7 +68,7 @@ class WorkDb {
 
  private:
   void migrate();
-  Connection conn_;
+  std::unique_ptr<Connection> conn_;
 };
 
 }  // namespace covlm::db

@@ -65,21 +65,6 @@ fs::path generated_tree(const std::string& key, const synth::SynthOptions& optio
   return out;
 }
 
-std::string run_covlm(const std::string& args, int* exit_code) {
-  const std::string cmd = std::string("'") + COVLM_BINARY + "' " + args + " 2>&1";
-  std::string out;
-  FILE* p = ::popen(cmd.c_str(), "r");
-  if (p == nullptr) {
-    *exit_code = -1;
-    return out;
-  }
-  char buf[4096];
-  while (size_t n = std::fread(buf, 1, sizeof buf, p)) out.append(buf, n);
-  const int st = ::pclose(p);
-  *exit_code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
-  return out;
-}
-
 fs::path drafted_work_db(const std::string& key, const synth::SynthOptions& options, const std::string& copy_name) {
   static std::mutex m;
   static std::map<std::string, fs::path> built;
@@ -103,6 +88,21 @@ fs::path drafted_work_db(const std::string& key, const synth::SynthOptions& opti
   }
   const fs::path out = temp_dir(copy_name) / "work.db";
   fs::copy_file(source, out);
+  return out;
+}
+
+std::string run_covlm(const std::string& args, int* exit_code, const std::string& prefix) {
+  const std::string cmd = prefix + "'" + COVLM_BINARY + "' " + args + " 2>&1";
+  std::string out;
+  FILE* p = ::popen(cmd.c_str(), "r");
+  if (p == nullptr) {
+    *exit_code = -1;
+    return out;
+  }
+  char buf[4096];
+  while (size_t n = fread(buf, 1, sizeof buf, p)) out.append(buf, n);
+  const int st = pclose(p);
+  *exit_code = WIFEXITED(st) ? WEXITSTATUS(st) : -1;
   return out;
 }
 

@@ -61,6 +61,7 @@ DecisionInput mark(const std::string& item, const std::string& reviewer, Verdict
   d.reviewer = reviewer;
   d.verdict = v;
   d.categories = std::move(cats);
+  d.new_reviewer = true;
   return d;
 }
 
@@ -81,6 +82,8 @@ TEST(Review, StatusFollowsDecisionsCorrectionsAndRegeneration) {
   fixed["reason"] = "Corrected by the reviewer.";
   EXPECT_EQ(add_correction(w.conn(), item, "alice", fixed.dump(), "reason was wrong"), 2);
   EXPECT_EQ(item_status(w.conn(), item)->status, "pending");
+  EXPECT_EQ(current_version(w.conn(), item)->draft_status, "unchecked");
+  replace_checks(w.conn(), current_version(w.conn(), item)->version_id, {}, "passed");  // as the checks would
   record_decision(w.conn(), mark(item, "bob", Verdict::Pass));
   EXPECT_EQ(item_status(w.conn(), item)->status, "pass");
   EXPECT_EQ(decisions(w.conn(), item).back().round, 2);
@@ -243,7 +246,9 @@ TEST(ReviewCli, MarkImportStatusExportAndRegenerate) {
   }
   const std::string db = " --work '" + p.string() + "'";
   int rc = 0;
-  std::string out = run("review mark " + l2 + db + " --reviewer alice --reject", &rc);
+  std::string out = run("review register alice bob carol" + db, &rc);
+  EXPECT_EQ(rc, 0) << out;
+  out = run("review mark " + l2 + db + " --reviewer alice --reject", &rc);
   EXPECT_NE(rc, 0);
   EXPECT_NE(out.find("needs at least one issue category"), std::string::npos) << out;
   out = run("review mark nope.L2" + db + " --reviewer alice --pass", &rc);

@@ -57,9 +57,10 @@ int RunExport(int argc, char** argv) {
   const exports::ReleaseReport r = exports::write_release(o);
   for (const auto& w : r.warnings) std::fprintf(stderr, "warning: %s\n", w.c_str());
   std::printf("release %s: %d frames, %d CP examples; exported L2 %d, L3 %d records, L4 %d (%d left out by review, "
-              "%d undrafted%s); %d files, %.1f MB, %.2f s\n",
+              "%d undrafted%s); index %d rows (%d CP examples left out, reasons in manifest.json); %d files, "
+              "%.1f MB, %.2f s\n",
               r.out.string().c_str(), r.frames, r.cp_examples, r.l2, r.l3, r.l4, r.skipped_by_status, r.undrafted,
-              o.include_pending ? "; pending items included and marked" : "", r.files,
+              o.include_pending ? "; pending items included and marked" : "", r.index_rows, r.left_out, r.files,
               static_cast<double>(r.bytes) / 1e6, r.seconds);
   return 0;
 }

@@ -14,6 +14,7 @@
 
 #include "builder/layers/categories.h"
 #include "eval/answer_normalize.h"
+#include "eval/cdqa_eval.h"
 #include "eval/cp_eval.h"
 #include "exports/public_index.h"
 
@@ -175,6 +176,13 @@ TEST(PublicPredictions, ConditionAndCommandSpellings) {
   EXPECT_EQ(eval::normalize_condition("shuffled"), "shuffled");
   EXPECT_EQ(eval::normalize_condition("ego-only"), "ego_only");
   EXPECT_EQ(eval::normalize_condition("abnormal"), std::nullopt);
+
+  // CDQA predictions read the same condition names.
+  const auto cdqa = eval::parse_cdqa_predictions(
+      R"({"sample_id": "val_000001", "condition": "normal", "task": "ego_view_prediction", "answer": "A"})", "p.jsonl");
+  ASSERT_TRUE(cdqa.problems.empty()) << eval::describe(cdqa.problems.front());
+  ASSERT_EQ(cdqa.rows.size(), 1u);
+  EXPECT_EQ(cdqa.rows[0].condition, "valid");
 
   using eval::CommandClass;
   const std::vector<std::pair<const char*, CommandClass>> aliases = {

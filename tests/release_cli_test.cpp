@@ -42,7 +42,10 @@ TEST(ReleaseCli, ReviewExportAndEvaluate) {
   so.seed = 21;
   so.sequences = 3;
   so.frames = 80;
-  so.images = synth::ImageMode::None;
+  // rules-v2 draws the annotated views from the key frames' images.
+  so.images = synth::ImageMode::KeyFrames;
+  so.width = 320;
+  so.height = 192;
   const fs::path tree = testing::generated_tree("release-cli", so) / "V2X-Seq-SPD";
   const fs::path dir = testing::temp_dir("release-cli");
   const std::string db = "'" + (dir / "work.db").string() + "'";

@@ -112,6 +112,7 @@ struct DbFacts {
   std::map<std::string, FrameRecord> by_id;
   int cp = 0;
   int versions = 0;
+  int l3_items = 0;  // rules-v2: 16 per frame less the rule answers that do not exist (not drafted)
 };
 
 const DbFacts& facts() {
@@ -123,6 +124,7 @@ const DbFacts& facts() {
       d.by_id[fr.sample_id] = fr;
       auto plan = w.plan(fr.sample_id);
       if (fr.complete_horizon && plan && plan->complete) ++d.cp;
+      for (const auto& i : w.cdqa_items(fr.sample_id)) d.l3_items += is_not_drafted(i) ? 0 : 1;
     }
     d.versions = static_cast<int>(db::current_versions(w.conn()).size());
     return d;
@@ -157,7 +159,7 @@ TEST(Release, TwoExportsOfTheSameDatabaseAreByteIdentical) {
   EXPECT_EQ(ra.frames, static_cast<int>(facts().frames.size()));
   EXPECT_EQ(ra.cp_examples, facts().cp);
   EXPECT_EQ(ra.l2, ra.frames);
-  EXPECT_EQ(ra.l3, 16 * ra.frames);
+  EXPECT_EQ(ra.l3, facts().l3_items);
   EXPECT_EQ(ra.l4, ra.cp_examples);
   EXPECT_EQ(ra.skipped_by_status, 0);
   EXPECT_EQ(ra.undrafted, 0);
@@ -194,14 +196,14 @@ TEST(Release, WithEveryItemPendingOnlyTheRuleComputedFilesAreWritten) {
 
   const json m = read_json(o.out / "manifest.json");
   EXPECT_EQ(m["review"]["include_pending"], false);
-  EXPECT_EQ(m["review"]["status_counts"]["L3"]["pending"], 16 * r.frames);
+  EXPECT_EQ(m["review"]["status_counts"]["L3"]["pending"], facts().l3_items);
   EXPECT_EQ(m["review"]["exported"]["L3"], 0);
 
   // include_pending takes them all, marked.
   ReleaseOptions p = options("pending-included");
   p.include_pending = true;
   const ReleaseReport rp = write_release(p);
-  EXPECT_EQ(rp.l3, 16 * rp.frames);
+  EXPECT_EQ(rp.l3, facts().l3_items);
   const std::string sid = first_val_cp_example(p.out);
   EXPECT_EQ(read_json(p.out / "l4_cot_v1" / (sid + ".json"))["review_status"], "pending");
   for (const auto& rec : read_json(p.out / "l3_vlm_qa_v1" / (sid + ".json"))["records"])
@@ -219,7 +221,7 @@ TEST(Release, AReviewersRejectRemovesExactlyThatRecord) {
   one.review_status = [&](const db::ItemVersion& v) { return std::string(v.item_id == rejected ? "reject" : "pass"); };
   const ReleaseReport r = write_release(one);
   EXPECT_EQ(r.skipped_by_status, 1);
-  EXPECT_EQ(r.l3, 16 * r.frames - 1);
+  EXPECT_EQ(r.l3, facts().l3_items - 1);
 
   const json before = read_json(all.out / "l3_vlm_qa_v1" / (sid + ".json"));
   const json after = read_json(one.out / "l3_vlm_qa_v1" / (sid + ".json"));
@@ -242,7 +244,7 @@ TEST(Release, AReviewersRejectRemovesExactlyThatRecord) {
   EXPECT_EQ(ta.at("cdqa_eval/references.jsonl"), tb.at("cdqa_eval/references.jsonl"));
   const json m = read_json(one.out / "manifest.json");
   EXPECT_EQ(m["review"]["status_counts"]["L3"]["reject"], 1);
-  EXPECT_EQ(read_json(one.out / "stats/validation.json")["cdqa_annotations"]["exported"], 16 * r.frames - 1);
+  EXPECT_EQ(read_json(one.out / "stats/validation.json")["cdqa_annotations"]["exported"], facts().l3_items - 1);
 
   // A frame whose 16 records are all rejected has no L3 file, and what points to it says so;
   // include_pending never brings a reject back.

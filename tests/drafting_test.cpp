@@ -215,19 +215,23 @@ TEST(Drafting, OverHttpDraftsEveryLayerWithProvenanceAndReasksRuleContradictions
   const int64_t cp = count(w, "SELECT COUNT(*) FROM frames WHERE complete_horizon = 1");
   ASSERT_GT(frames, 8);
   ASSERT_GT(cp, 0);
-  EXPECT_EQ(r.items, frames * 17 + cp);
+  // rules-v2: a rule answer that does not exist (stored empty) is not an item.
+  const int64_t not_drafted = count(w, "SELECT COUNT(*) FROM cdqa_items WHERE answer_source = 'rule' AND rule_answer = ''");
+  const int64_t rule_items = count(w, "SELECT COUNT(*) FROM cdqa_items WHERE answer_source = 'rule'") - not_drafted;
+  const int64_t rd2_items = count(w, "SELECT COUNT(*) FROM items WHERE template_id = 'relative_distance_2'");
+  EXPECT_EQ(r.items, frames * 17 + cp - not_drafted);
   EXPECT_EQ(r.drafted, r.items);
   EXPECT_EQ(r.passed, r.items);
   EXPECT_EQ(r.no_draft, 0);
   EXPECT_EQ(count(w, "SELECT COUNT(*) FROM item_versions"), r.items);
   // The model's first answer to a rule-computed template ("Continue") disagrees with the
   // recomputed one; the retry quotes it and the second answer agrees.
-  EXPECT_GE(r.reasks, frames * 7);
+  EXPECT_GE(r.reasks, rule_items - frames);
   EXPECT_EQ(r.requests_sent, r.items + r.reasks);
   EXPECT_EQ(server.requests(), r.requests_sent);
   EXPECT_EQ(count(w, "SELECT COUNT(*) FROM item_versions v JOIN items i USING(item_id) WHERE i.layer = 'L3' "
                      "AND i.template_id = 'relative_distance_2' AND v.attempts = 2"),
-            frames);
+            rd2_items);
   // Each frame's two images are encoded once for its 17 or 18 requests.
   EXPECT_EQ(r.image_encodings, static_cast<size_t>(2 * frames));
 
@@ -259,7 +263,7 @@ TEST(Drafting, OverHttpDraftsEveryLayerWithProvenanceAndReasksRuleContradictions
   // Stats count each check per layer.
   const auto st = db::rule_layer_stats(w);
   EXPECT_EQ(st["drafts"]["checks"]["schema"]["L2"]["passed"], frames);
-  EXPECT_EQ(st["drafts"]["checks"]["rule_answer"]["L3"]["checked"], frames * 8);
+  EXPECT_EQ(st["drafts"]["checks"]["rule_answer"]["L3"]["checked"], rule_items);
   EXPECT_EQ(st["drafts"]["layers"]["L4"]["drafted"], cp);
 }
 

@@ -128,6 +128,7 @@ TEST(ReviewSheetSource, BoxesComeFromTheMatchedLabelsOnTheirSides) {
   db::WorkDb w(path);
   const FrameRecord f = paired_frame(w);
   FrameSheetCache cache;
+  cache.show_raw_images(true);  // the camera images with the reviewer's boxes, not the model's views
   const SheetData l2 = sheet_for_item(cache, w, spd_root(), db::item_id_for(f.sample_id, "L2"), "footer text");
   EXPECT_EQ(l2.item_id, f.sample_id + ".L2");
   EXPECT_EQ(l2.layer.rfind("L2, version 1", 0), 0u) << l2.layer;
@@ -302,7 +303,7 @@ TEST_F(ReviewSheets, EachFramesImagesAreDecodedOnceAcrossFrames) {
   SheetsOptions o;
   o.work_db = path;
   o.out = testing::temp_dir("review-sheets-across-out");
-  o.filter.template_id = "maneuver_choice";  // one L3 item per frame keeps the run short ...
+  o.filter.template_id = "nearest_roadside_distance";  // one L3 item per frame keeps the run short ...
   o.width = 800;
   o.height = 450;
   SheetsReport one = render_review_sheets(o);
@@ -319,7 +320,11 @@ TEST_F(ReviewSheets, EachFramesImagesAreDecodedOnceAcrossFrames) {
   all.filter.layer = "L3";
   const SheetsReport many = render_review_sheets(all);
   EXPECT_EQ(many.frames, one.frames);
-  EXPECT_EQ(many.sheets, 16 * many.frames);
+  // rules-v2: a rule answer that does not exist is not an item, so not every frame has 16.
+  db::WorkDb w(path);
+  db::Statement l3(w.conn(), "SELECT COUNT(*) FROM items WHERE layer = 'L3'");
+  ASSERT_TRUE(l3.step());
+  EXPECT_EQ(many.sheets, l3.int64(0));
   EXPECT_EQ(many.images_decoded, one.images_decoded);
 }
 

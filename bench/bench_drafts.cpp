@@ -3,10 +3,16 @@
 // requests, re-asks, throughput, image encodings). The server answers after --delay-ms, so the
 // run shows whether drafting keeps the configured number of requests in flight.
 //
+// With --malformed-pct and --fault-pct a share of the answers is not JSON, or a 503 / a dropped
+// connection; the last figure is the wall time to give up against a port nothing listens on.
+// The model answers in the form each question asks (tests/loopback_answers.h), so re-asks come
+// from rule-computed answers it gets wrong first and from the malformed answers.
+//
 //   ./build/bench_drafts --work sample/work.db --spd sample/V2X-Seq-SPD
 // The work database is copied; the original is not touched.
 #include "builder/drafts/drafting.h"
 #include "db/work_db.h"
+#include "tests/loopback_answers.h"
 
 #include <CLI/CLI.hpp>
 #include <httplib.h>
@@ -23,30 +29,12 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
-// A model that answers every schema correctly and, for a rule-computed L3 template, first gives
-// a generic answer and then the one the retry prompt quotes: about half the L3 items cost two
-// requests, as a real model's disagreements would.
-std::string answer_for(const json& body) {
-  const std::string schema = body["response_format"]["json_schema"].value("name", "");
-  std::string text;
-  for (const auto& p : body["messages"][0]["content"])
-    if (p.value("type", "") == "text") text += p.value("text", "");
-  if (schema == "covlm_l2_scene_description")
-    return json{{"ego_view", "A signalised intersection in daylight."},
-                {"roadside_view", "The pole camera overlooks the intersection."},
-                {"complementary_observations", "The roadside view shows road users beyond the ego's view."}}
-        .dump();
-  if (schema == "covlm_l4_rationale")
-    return json{{"scene_overview", "Clear weather, dry road, moderate traffic."},
-                {"critical_objects_v2x", "The nearest road users are tracked from both views."},
-                {"decision_reasoning", "The ego keeps a safe gap; the roadside view adds context."},
-                {"trajectory_grounded_infra_role", "context_only"}}
-        .dump();
-  static const std::regex kGive("the records give \"([^\"]*)\"");
-  std::smatch m;
-  std::string a = "Continue";
-  if (std::regex_search(text, m, kGive)) a = m[1];
-  return json{{"answer", a}, {"reason", "The records and the images support this answer."}}.dump();
+// Which requests misbehave: a fixed share, picked by arrival number so runs compare.
+bool picked(int64_t n, double pct, uint64_t salt) {
+  uint64_t z = static_cast<uint64_t>(n) * 0x9e3779b97f4a7c15ULL + salt;
+  z = (z ^ (z >> 30)) * 0xbf58476d1ce4e5b9ULL;
+  z = (z ^ (z >> 27)) * 0x94d049bb133111ebULL;
+  return static_cast<double>((z ^ (z >> 31)) % 10000) < pct * 100.0;
 }
 
 }  // namespace
@@ -56,11 +44,15 @@ int main(int argc, char** argv) {
   fs::path work, spd;
   int delay_ms = 200, in_flight = 32;
   int64_t budget = 262144;
+  double malformed_pct = 5, fault_pct = 5, give_up_after = 20;
   app.add_option("--work", work, "a work database with the rule stages built")->required()->check(CLI::ExistingFile);
   app.add_option("--spd", spd, "its V2X-Seq-SPD root (for the images)")->required()->check(CLI::ExistingDirectory);
   app.add_option("--delay-ms", delay_ms, "server time per answer")->capture_default_str();
   app.add_option("--in-flight", in_flight, "requests in flight")->capture_default_str();
   app.add_option("--image-budget", budget, "pixels per image")->capture_default_str();
+  app.add_option("--malformed-pct", malformed_pct, "answers that are not JSON, percent")->capture_default_str();
+  app.add_option("--fault-pct", fault_pct, "answers that are a 503 or a dropped connection, percent")->capture_default_str();
+  app.add_option("--give-up-after", give_up_after, "seconds, for the closed-port run")->capture_default_str();
   CLI11_PARSE(app, argc, argv);
 
   const fs::path copy = fs::temp_directory_path() / ("covlm-bench-drafts-" + std::to_string(getpid()) + ".db");
@@ -73,17 +65,43 @@ int main(int argc, char** argv) {
   httplib::Server server;
   server.new_task_queue = [] { return new httplib::ThreadPool(96); };
   server.set_tcp_nodelay(true);
-  std::atomic<int64_t> answered{0};
+  std::atomic<int64_t> answered{0}, arrivals{0}, malformed{0}, faults{0};
   server.Post("/v1/chat/completions", [&](const httplib::Request& req, httplib::Response& res) {
+    const int64_t n = arrivals++;
     std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms));
+    if (picked(n, fault_pct, 1)) {
+      ++faults;
+      if (n % 2 == 0) {
+        res.status = 503;
+        res.set_content(R"({"object":"error","message":"engine overloaded","code":503})", "application/json");
+      } else {
+        // Promise a long body, send a piece, give up: the connection closes mid-response.
+        res.set_content_provider(1000, "application/json", [](size_t, size_t, httplib::DataSink& sink) {
+          sink.write("{\"choices\":[", 12);
+          return false;
+        });
+      }
+      return;
+    }
     const json body = json::parse(req.body);
+    std::string text;
+    for (const auto& p : body["messages"][0]["content"])
+      if (p.value("type", "") == "text") text += p.value("text", "") + "\n";
+    std::string content = covlm::testing::loopback_answer(body["response_format"]["json_schema"].value("name", ""), text);
+    if (picked(n, malformed_pct, 2)) {
+      ++malformed;
+      content = "Sure! " + content.substr(0, content.size() / 2);
+    }
     res.set_content(json{{"model", "loopback-qwen3-vl"},
-                         {"choices", {{{"index", 0}, {"message", {{"role", "assistant"}, {"content", answer_for(body)}}},
+                         {"choices", {{{"index", 0}, {"message", {{"role", "assistant"}, {"content", content}}},
                                        {"finish_reason", "stop"}}}},
                          {"usage", {{"prompt_tokens", 1000}, {"completion_tokens", 80}}}}
                         .dump(),
                     "application/json; charset=utf-8");
     ++answered;
+  });
+  server.Get("/v1/models", [](const httplib::Request&, httplib::Response& res) {
+    res.set_content(R"({"object":"list","data":[{"id":"Qwen/Qwen3-VL-32B-Instruct","object":"model"}]})", "application/json");
   });
   const int port = server.bind_to_any_port("127.0.0.1");
   std::thread t([&] { server.listen_after_bind(); });
@@ -96,6 +114,8 @@ int main(int argc, char** argv) {
   o.client.base_urls = {"http://127.0.0.1:" + std::to_string(port)};
   o.client.model = "Qwen/Qwen3-VL-32B-Instruct";
   o.client.max_in_flight = in_flight;
+  o.client.backoff_base_s = 0.05;  // the faults are one-offs: retry soon
+  o.client.max_retries = 8;
   o.image_pixel_budget = budget;
   o.log = nullptr;
   const covlm::DraftReport a = covlm::run_drafts(o);
@@ -106,6 +126,13 @@ int main(int argc, char** argv) {
               static_cast<long long>(a.items), static_cast<long long>(a.drafted), static_cast<long long>(a.passed),
               static_cast<long long>(a.requests_sent), static_cast<long long>(a.reasks), a.seconds, rps, ideal,
               100.0 * rps / ideal, a.image_encodings);
+  // Server-side arrivals count every HTTP attempt, the retries of faults included.
+  const double arrival_rps = static_cast<double>(arrivals) / a.seconds;
+  std::printf("drafts  faults  malformed_pct=%.1f  fault_pct=%.1f  http_attempts=%lld  malformed=%lld  faults=%lld  "
+              "no_draft=%lld  attempt_rps=%.1f  attempt_ratio=%.1f%%\n",
+              malformed_pct, fault_pct, static_cast<long long>(arrivals.load()), static_cast<long long>(malformed.load()),
+              static_cast<long long>(faults.load()), static_cast<long long>(a.no_draft), arrival_rps,
+              100.0 * arrival_rps / ideal);
   {
     covlm::db::WorkDb w(copy);
     w.conn().exec("DELETE FROM item_versions; DELETE FROM draft_attempts;");
@@ -117,6 +144,28 @@ int main(int argc, char** argv) {
               static_cast<long long>(b.requests_sent), static_cast<long long>(answered - before), b.seconds);
   server.stop();
   t.join();
+
+  // A port nothing listens on, default retry settings: how long until the run gives up.
+  {
+    covlm::db::WorkDb w(copy);
+    w.conn().exec("DELETE FROM item_versions; DELETE FROM draft_attempts; DELETE FROM request_cache;");
+  }
+  int closed_port = 0;
+  {
+    httplib::Server probe;
+    closed_port = probe.bind_to_any_port("127.0.0.1");
+  }
+  covlm::DraftOptions c = o;
+  c.client = covlm::vlm::ClientConfig{};
+  c.client.base_urls = {"http://127.0.0.1:" + std::to_string(closed_port)};
+  c.client.model = o.client.model;
+  c.client.max_in_flight = in_flight;
+  c.client.give_up_after_s = give_up_after;
+  c.preflight = false;
+  const covlm::DraftReport g = covlm::run_drafts(c);
+  std::printf("drafts  closed_port  give_up_after=%.0f  seconds=%.2f  within_bound=%s  no_draft=%lld  not_started=%lld\n",
+              give_up_after, g.seconds, g.seconds <= give_up_after + 10 ? "yes" : "no",
+              static_cast<long long>(g.no_draft), static_cast<long long>(g.not_started));
   fs::remove(copy);
   for (const char* ext : {"-wal", "-shm"}) fs::remove(copy.string() + ext);
   return 0;

@@ -143,6 +143,28 @@ Rules load_rules(const std::filesystem::path& path) {
   if (lr.part_headings.size() != 3) r.fail("l4.part_headings", "expected exactly 3 headings");
   lr.forbidden_lines = r.strings(l4, "l4", "forbidden_lines");
   lr.forbidden_phrases = r.strings(l4, "l4", "forbidden_phrases");
+
+  // rules-v1 predates the check; any later version must state its thresholds.
+  const bool v1 = rules.version == "rules-v1";
+  if (j.contains("record_consistency")) {
+    if (v1) r.fail("record_consistency", "not a rules-v1 section (the check came with rules-v2)");
+    const json& rc = r.at(j, "", "record_consistency");
+    const json& b = r.at(rc, "record_consistency", "behavior");
+    const json& k = r.at(rc, "record_consistency", "risk");
+    RecordConsistencyRules rcr;
+    rcr.slow_max_speed_mps = r.number(b, "record_consistency.behavior", "slow_max_speed_mps");
+    rcr.slow_max_speed_ratio = r.number(b, "record_consistency.behavior", "slow_max_speed_ratio");
+    rcr.turn_min_heading_change_deg = r.number(b, "record_consistency.behavior", "turn_min_heading_change_deg");
+    rcr.turn_min_lateral_m = r.number(b, "record_consistency.behavior", "turn_min_lateral_m");
+    rcr.accelerate_min_speed_gain_mps = r.number(b, "record_consistency.behavior", "accelerate_min_speed_gain_mps");
+    rcr.risk_high_max_distance_m = r.number(k, "record_consistency.risk", "high_max_distance_m");
+    rcr.risk_low_min_distance_m = r.number(k, "record_consistency.risk", "low_min_distance_m");
+    if (rcr.risk_low_min_distance_m < rcr.risk_high_max_distance_m)
+      r.fail("record_consistency.risk.low_min_distance_m", "expected at least high_max_distance_m");
+    rules.record_consistency = rcr;
+  } else if (!v1) {
+    r.fail("record_consistency", "missing (required from rules-v2 on)");
+  }
   return rules;
 }
 

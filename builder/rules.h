@@ -4,6 +4,7 @@
 
 #include <array>
 #include <filesystem>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -79,6 +80,19 @@ struct L4Rules {
   std::vector<std::string> forbidden_phrases;
 };
 
+// rules-v2 "Drafted L3 answers": what a drafted behaviour or risk answer must agree with.
+struct RecordConsistencyRules {
+  // Object behaviour over the next 3 s (cdqa.future_s), checked in this order.
+  double slow_max_speed_mps = 0.5;            // "Slow or stop": speed then below max(this,
+  double slow_max_speed_ratio = 0.5;          //   this x its speed now)
+  double turn_min_heading_change_deg = 15.0;  // "Change lane or turn": heading change, or
+  double turn_min_lateral_m = 1.5;            //   this far sideways of its heading now
+  double accelerate_min_speed_gain_mps = 1.0; // "Accelerate"; else "Continue"
+  // Risk: "High" needs the object non-parked within the first; "Low" parked or beyond the second.
+  double risk_high_max_distance_m = 30.0;
+  double risk_low_min_distance_m = 60.0;
+};
+
 struct Rules {
   std::string version;  // "rules-v1"
   std::string sha256;   // of the file's bytes, as recorded in provenance
@@ -89,6 +103,8 @@ struct Rules {
   EvidenceRules evidence;
   CdqaRules cdqa;
   L4Rules l4;
+  // Present from rules-v2 on (required there); without it the record_consistency check is not run.
+  std::optional<RecordConsistencyRules> record_consistency;
 };
 
 // Throws std::runtime_error naming the file, the field and what was expected. Every field is

@@ -26,6 +26,7 @@ int RunBuild(int argc, char** argv) {
                "covlm build"};
   BuildOptions o;
   std::string stages, layers = "L2,L3,L4";
+  bool skip_preflight = false;
   vlm::ClientConfig& c = o.drafts.client;
   c.base_urls.clear();
   app.add_option("--spd", o.spd_root,
@@ -59,7 +60,15 @@ int RunBuild(int argc, char** argv) {
   g->add_option("--timeout", c.total_timeout_s, "seconds per attempt, connect to last byte")->capture_default_str();
   g->add_option("--retries", c.max_retries, "retries for 429, 5xx and dropped connections")->capture_default_str();
   g->add_option("--max-tokens", c.max_tokens, "max_tokens per request")->capture_default_str();
-  g->add_option("--seed", c.seed, "sampling seed (temperature is 0)")->capture_default_str();
+  g->add_option("--seed", c.seed, "sampling seed")->capture_default_str();
+  g->add_option("--temperature", c.temperature, "sampling temperature")->capture_default_str()->check(CLI::NonNegativeNumber);
+  g->add_option("--extra-body", c.extra_body,
+                "JSON object merged into every request body, e.g. '{\"repetition_penalty\": 1.05}' or vLLM's "
+                "chat_template_kwargs (it may not set model or messages)");
+  g->add_option("--give-up-after", c.give_up_after_s,
+                "seconds: when every server has failed this long, stop, keep what arrived and exit 3 (0: never)")
+      ->capture_default_str()->check(CLI::NonNegativeNumber);
+  g->add_flag("--skip-preflight", skip_preflight, "do not check GET /v1/models on each server before drafting (for servers without the route)");
   g->add_option("--image-budget", o.drafts.image_pixel_budget, "pixels per image sent (sides multiples of 32)")->capture_default_str();
   g->add_option("--max-attempts", o.drafts.max_attempts, "attempts per item when a draft fails a check")->capture_default_str();
   g->add_flag("--refresh", o.drafts.refresh, "ask the server again even for cached requests");
@@ -67,6 +76,7 @@ int RunBuild(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
 
   o.drafts.layers = split_list(layers);
+  o.drafts.preflight = !skip_preflight;
   if (!stages.empty()) o.stages = split_list(stages);
   else if (drafter->count()) o.stages = {"keyframes", "evidence", "planning", "cdqa", "drafts", "checks"};
   if (c.base_urls.empty()) c.base_urls = {"http://127.0.0.1:8000"};
@@ -91,6 +101,13 @@ int RunBuild(int argc, char** argv) {
   if (r.drafts) total += r.drafts->seconds;
   std::printf("work database %s: %d sequence(s) dropped (not in train/val); total %.2f s\n",
               o.work_db.string().c_str(), r.dropped_sequences, total);
+  if (r.drafts && !r.drafts->gave_up.empty()) {
+    std::printf("drafting stopped early: %s\n%lld item(s) have no draft yet (%lld not started); what arrived is stored: "
+                "run the same command again when a server answers\n",
+                r.drafts->gave_up.c_str(), static_cast<long long>(r.drafts->no_draft + r.drafts->blocked + r.drafts->not_started),
+                static_cast<long long>(r.drafts->not_started));
+    return 3;
+  }
   if (r.drafts && r.drafts->no_draft + r.drafts->blocked > 0) {
     std::printf("%lld item(s) have no draft yet; run the same command again to retry them\n",
                 static_cast<long long>(r.drafts->no_draft + r.drafts->blocked));

@@ -2,6 +2,10 @@
 
 #include <algorithm>
 #include <cstdio>
+#include <map>
+
+#include "builder/checks/checks.h"
+#include "db/drafts_db.h"
 
 namespace covlm::db {
 namespace {
@@ -205,16 +209,36 @@ std::string format_rule_layer_stats(const ojson& st) {
           static_cast<long long>(m.value("current_passed", 0)), static_cast<long long>(m.value("current_failed_checks", 0)),
           static_cast<long long>(m.value("asked_again", 0)));
     out += "checks passed / checked, per layer\n";
-    static const char* kOrder[] = {"schema", "direction", "object_source", "target_separation", "future_exclusion", "rule_answer"};
-    for (const char* name : kOrder) {
+    for (const checks::Check c : checks::kAllChecks) {
+      const std::string name(checks::check_name(c));
       if (!d["checks"].contains(name)) continue;
       std::string s;
       for (const auto& [layer, v] : d["checks"][name].items())
         s += (s.empty() ? "" : ", ") + layer + " " + std::to_string(v["passed"].get<int64_t>()) + "/" +
              std::to_string(v["checked"].get<int64_t>());
-      add("  %-18s %s\n", name, s.c_str());
+      add("  %-18s %s\n", name.c_str(), s.c_str());
     }
   }
+  return out;
+}
+
+std::string format_check_failures(WorkDb& db, bool jsonl) {
+  std::map<std::string, std::string> layer_of;
+  for (const auto& it : items(db.conn())) layer_of[it.item_id] = it.layer;
+  std::string out;
+  for (const auto& v : current_versions(db.conn()))
+    for (const auto& c : v.checks) {
+      if (c.passed) continue;
+      for (const auto& m : c.messages) {
+        if (jsonl)
+          out += ojson{{"item_id", v.item_id}, {"version_no", v.version_no}, {"layer", layer_of[v.item_id]},
+                       {"draft_status", v.draft_status}, {"check", c.check}, {"message", m}}
+                     .dump() +
+                 "\n";
+        else
+          out += v.item_id + " v" + std::to_string(v.version_no) + ": " + c.check + ": " + m + "\n";
+      }
+    }
   return out;
 }
 

@@ -120,6 +120,14 @@ CREATE TABLE IF NOT EXISTS request_cache(
   completion_tokens INTEGER NOT NULL);
 )sql";
 
+// Version 5: each object's own next 3 s, which drafted behaviour answers are held to (NULL until
+// the evidence stage runs again, and for objects not observed 3 s later).
+constexpr const char* kSchemaV5 = R"sql(
+ALTER TABLE objects ADD COLUMN future_speed_mps REAL;
+ALTER TABLE objects ADD COLUMN future_heading_change_deg REAL;
+ALTER TABLE objects ADD COLUMN future_lateral_m REAL;
+)sql";
+
 json to_json_or_null(const std::string& s) { return s.empty() ? json() : json::parse(s); }
 
 }  // namespace
@@ -140,6 +148,7 @@ void WorkDb::migrate() {
   if (v < 2) conn_.exec(kSchemaV2);
   if (v < 3) conn_.exec(drafts_schema_v3());
   if (v < 4) conn_.exec(review_schema_v4());
+  if (v < 5) conn_.exec(kSchemaV5);
   conn_.set_user_version(kSchemaVersion);
   tx.commit();
 }
@@ -251,7 +260,8 @@ void WorkDb::replace_objects(const std::string& sample_id, const std::vector<Obj
               "source, ego_label_token, infra_label_token, ego_match_m, infra_match_m, local_x, local_y, "
               "x_lateral, y_forward, distance_m, bearing_deg, position_bin, speed_mps, yaw_rad, heading, "
               "motion_state, smoothed_speed_mps, yaw_change_deg, track_frames_in_window, window_extent_sec, "
-              "future_distance_m) VALUES(?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)");
+              "future_distance_m, future_speed_mps, future_heading_change_deg, future_lateral_m) "
+              "VALUES(?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)");
   for (const auto& o : objects) {
     ResetGuard g(s);
     s.bind(1, sample_id).bind(2, o.object_index).bind(3, o.coop_token).bind(4, o.track_id)
@@ -262,6 +272,7 @@ void WorkDb::replace_objects(const std::string& sample_id, const std::vector<Obj
         .bind(19, o.speed_mps).bind(20, o.yaw_rad).bind(21, relative_heading_name(o.heading))
         .bind(22, motion_state_name(o.motion)).bind(23, o.smoothed_speed_mps).bind(24, o.yaw_change_deg)
         .bind(25, o.track_frames_in_window).bind(26, o.window_extent_sec).bind(27, o.future_distance_m)
+        .bind(28, o.future_speed_mps).bind(29, o.future_heading_change_deg).bind(30, o.future_lateral_m)
         .run();
   }
 }
@@ -272,7 +283,8 @@ std::vector<ObjectRecord> WorkDb::objects(const std::string& sample_id) {
               "infra_label_token, ego_match_m, infra_match_m, local_x, local_y, x_lateral, y_forward, "
               "distance_m, bearing_deg, position_bin, speed_mps, yaw_rad, heading, motion_state, "
               "smoothed_speed_mps, yaw_change_deg, track_frames_in_window, window_extent_sec, "
-              "future_distance_m FROM objects WHERE sample_id = ? ORDER BY object_index");
+              "future_distance_m, future_speed_mps, future_heading_change_deg, future_lateral_m "
+              "FROM objects WHERE sample_id = ? ORDER BY object_index");
   s.bind(1, sample_id);
   std::vector<ObjectRecord> out;
   while (s.step()) {
@@ -306,6 +318,9 @@ std::vector<ObjectRecord> WorkDb::objects(const std::string& sample_id) {
     o.track_frames_in_window = s.integer(23);
     o.window_extent_sec = s.real(24);
     if (!s.is_null(25)) o.future_distance_m = s.real(25);
+    if (!s.is_null(26)) o.future_speed_mps = s.real(26);
+    if (!s.is_null(27)) o.future_heading_change_deg = s.real(27);
+    if (!s.is_null(28)) o.future_lateral_m = s.real(28);
     out.push_back(std::move(o));
   }
   return out;

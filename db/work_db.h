@@ -17,7 +17,7 @@
 
 namespace covlm::db {
 
-inline constexpr int kSchemaVersion = 4;
+inline constexpr int kSchemaVersion = 5;
 
 // The rule stages, in data-flow order; a stage's output depends on every earlier stage.
 inline const std::vector<std::string> kRuleStages = {"keyframes", "evidence", "planning", "cdqa"};

@@ -21,11 +21,13 @@
 
 #include "builder/util/sha256.h"
 #include "builder/vlm/client.h"
+#include "tests/dead_port.h"
 
 namespace covlm::vlm {
 namespace {
 using nlohmann::json;
 using namespace std::chrono_literals;
+using covlm::testing::DeadPort;
 
 // ---- The scripted server -------------------------------------------------------------------
 // Directive fields (all optional): key (counts attempts), fail_times (the first n attempts
@@ -235,28 +237,6 @@ class ClosingServer {
   std::thread thread_;
   std::atomic<bool> stop_{false};
   std::atomic<int> accepted_{0};
-};
-
-// A port with a socket bound but not listening: connections are refused, and no one else can
-// take the port while the test runs.
-class DeadPort {
- public:
-  DeadPort() {
-    fd_ = ::socket(AF_INET, SOCK_STREAM, 0);
-    sockaddr_in addr{};
-    addr.sin_family = AF_INET;
-    addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
-    socklen_t len = sizeof addr;
-    ::bind(fd_, reinterpret_cast<sockaddr*>(&addr), len);
-    ::getsockname(fd_, reinterpret_cast<sockaddr*>(&addr), &len);
-    port_ = ntohs(addr.sin_port);
-  }
-  ~DeadPort() { ::close(fd_); }
-  std::string base_url() const { return "http://127.0.0.1:" + std::to_string(port_); }
-
- private:
-  int fd_ = -1;
-  int port_ = 0;
 };
 
 // ---- Helpers -------------------------------------------------------------------------------
@@ -683,6 +663,61 @@ TEST(VlmClient, DeadEndpointLosesNoRequests) {
   EXPECT_GE(stats[0].attempts, 1);
   EXPECT_EQ(stats[0].failures, stats[0].attempts);
   EXPECT_EQ(stats[1].attempts, 60);
+}
+
+TEST(VlmClient, EveryEndpointFailingGivesUpWithinTheBoundAndSaysWhy) {
+  DeadPort dead;
+  ClientConfig config = quick_config({dead.base_url()});
+  config.max_retries = 1000;
+  config.backoff_base_s = 0.2;
+  config.cooldown_cap_s = 0.3;
+  config.give_up_after_s = 1.0;
+  std::vector<std::string> lines;
+  config.log = [&](const std::string& line) { lines.push_back(line); };
+  VlmClient client(config);
+  std::vector<Request> requests;
+  for (int i = 0; i < 30; ++i) requests.push_back(scripted({{"key", "g" + std::to_string(i)}}));
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto results = client.run_all(requests);
+  const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_GE(took, 0.9);
+  EXPECT_LT(took, 2.0);
+  for (const auto& r : results) {
+    EXPECT_EQ(r.status, ResultStatus::GaveUp);
+    EXPECT_NE(r.error.find("no HTTP answer from " + dead.base_url()), std::string::npos) << r.error;
+  }
+  EXPECT_NE(client.gave_up().find(dead.base_url() + ": no HTTP answer"), std::string::npos) << client.gave_up();
+  // The breaker let one probe at a time through: far fewer attempts than requests x retries.
+  EXPECT_LT(client.endpoint_stats()[0].attempts, 40);
+  // Said once, not once per request; each retry states the wait it really had.
+  int giving_up = 0, waited = 0;
+  for (const auto& l : lines) {
+    giving_up += l.find("giving up") != std::string::npos;
+    waited += l.find("after waiting") != std::string::npos;
+  }
+  EXPECT_EQ(giving_up, 1);
+  EXPECT_GT(waited, 0);
+  // Later requests are answered at once, unsent.
+  EXPECT_EQ(client.run_all({scripted({{"key", "late"}})})[0].status, ResultStatus::GaveUp);
+}
+
+TEST(VlmClient, ExtraBodyFieldsAndUserAgentAreSent) {
+  FakeVlmServer server;
+  ClientConfig config = quick_config({server.base_url()});
+  config.extra_body = R"({"repetition_penalty": 1.05, "max_tokens": 99})";
+  Sampling s;
+  s.model = "m";
+  s.max_tokens = 10;
+  s.extra_body = config.extra_body;
+  Request r = scripted({{"key", "x"}});
+  const json body = json::parse(build_chat_body(s, r));
+  EXPECT_EQ(body["repetition_penalty"], 1.05);
+  EXPECT_EQ(body["max_tokens"], 99);  // the extra body has the last word, except on model and messages
+  EXPECT_EQ(body["model"], "m");
+  for (const char* bad : {R"({"model": "x"})", R"({"messages": []})", "[]", "nope"}) {
+    config.extra_body = bad;
+    EXPECT_THROW(VlmClient{config}, std::invalid_argument) << bad;
+  }
 }
 
 TEST(VlmClient, TwoHundredRequestsCompleteExactlyOnce) {

@@ -23,7 +23,7 @@ TEST(VlmClientProtocol, BodyFollowsTheSpec) {
              text_part("Describe.")};
   r.schema_json = R"({"type":"object","properties":{"a":{"type":"string"}},"required":["a"]})";
   r.schema_name = "l2_description";
-  const json body = json::parse(build_chat_body({"qwen", 0.0, 42, 512}, r));
+  const json body = json::parse(build_chat_body({"qwen", 0.0, 42, 512, ""}, r));
   EXPECT_EQ(body["model"], "qwen");
   EXPECT_EQ(body["temperature"], 0);
   EXPECT_EQ(body["seed"], 42);
@@ -46,7 +46,7 @@ TEST(VlmClientProtocol, BodyFollowsTheSpec) {
 TEST(VlmClientProtocol, NoSchemaMeansNoResponseFormat) {
   Request r;
   r.parts = {text_part("hello")};
-  const json body = json::parse(build_chat_body({"m", 0.0, 1, 8}, r));
+  const json body = json::parse(build_chat_body({"m", 0.0, 1, 8, ""}, r));
   EXPECT_FALSE(body.contains("response_format"));
 }
 

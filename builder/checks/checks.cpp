@@ -5,6 +5,8 @@
 #include <regex>
 #include <set>
 
+#include "builder/util/utf8.h"
+
 namespace covlm::checks {
 namespace {
 
@@ -44,7 +46,7 @@ bool has_word(const std::string& text, const std::string& word) {
   return false;
 }
 
-std::string snippet(const std::string& s) { return s.size() > 120 ? s.substr(0, 117) + "..." : s; }
+std::string snippet(const std::string& s) { return s.size() > 120 ? utf8_prefix(s, 117) + "..." : s; }
 
 }  // namespace
 
@@ -55,6 +57,9 @@ std::string_view check_name(Check c) {
     case Check::ObjectSource: return "object_source";
     case Check::TargetSeparation: return "target_separation";
     case Check::FutureExclusion: return "future_exclusion";
+    case Check::RuleAnswer: return "rule_answer";
+    case Check::AnswerForm: return "answer_form";
+    case Check::RecordConsistency: return "record_consistency";
   }
   return "schema";
 }

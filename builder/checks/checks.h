@@ -13,10 +13,17 @@
 
 namespace covlm::checks {
 
-enum class Check { Schema, Direction, ObjectSource, TargetSeparation, FutureExclusion };
-inline constexpr Check kAllChecks[] = {Check::Schema, Check::Direction, Check::ObjectSource,
-                                       Check::TargetSeparation, Check::FutureExclusion};
-std::string_view check_name(Check c);  // schema, direction, object_source, target_separation, future_exclusion
+// Every check a draft can be held to, in the order they are run, recorded and reported: the
+// five text checks of every layer, then the three of an L3 answer (rule_answer for the
+// rule-computed templates; answer_form; record_consistency from rules-v2 on). What runs each
+// one is the drafts module's check table (builder/drafts/check_table.h).
+enum class Check { Schema, Direction, ObjectSource, TargetSeparation, FutureExclusion, RuleAnswer, AnswerForm, RecordConsistency };
+inline constexpr Check kAllChecks[] = {Check::Schema,          Check::Direction,  Check::ObjectSource,
+                                       Check::TargetSeparation, Check::FutureExclusion, Check::RuleAnswer,
+                                       Check::AnswerForm,       Check::RecordConsistency};
+// schema, direction, object_source, target_separation, future_exclusion, rule_answer, answer_form,
+// record_consistency
+std::string_view check_name(Check c);
 
 struct Failure {
   Check check;

@@ -22,6 +22,7 @@
 #include "builder/util/progress.h"
 #include "builder/util/sha256.h"
 #include "builder/vlm/image_cache.h"
+#include "builder/vlm/preflight.h"
 #include "covlm/version.h"
 #include "db/drafts_db.h"
 #include "db/review_db.h"
@@ -156,22 +157,21 @@ struct Job {
   std::string review_note;            // why a reviewer asked for a new draft (every attempt states it)
   std::string prompt, key;
   json params, image_hashes;
+  int max_tokens = 0;       // 0: the client's; set once for the re-ask of an answer cut at max_tokens
+  bool length_reask = false;  // that re-ask was made
 };
 
 class Drafter {
  public:
   Drafter(const DraftOptions& o, const Inputs& in, db::WorkDb& db, DraftReport& report)
       : o_(o), in_(in), db_(db), report_(report), http_(o.drafter == "http"),
-        progress_(o.log, "drafts", 0) {
+        progress_(o.log, "drafts", 0, o.progress_interval_s) {
     if (o.drafter != "http" && o.drafter != "offline")
       throw std::runtime_error("unknown drafter '" + o.drafter + "' (expected http or offline)");
     if (o.max_attempts < 1) throw std::runtime_error("max attempts must be at least 1");
-    if (http_) {
-      vlm::ClientConfig c = o.client;
-      // Failed attempts are worth a line each (the client redacts the key from them).
-      if (o.log && !c.log) c.log = [this](const std::string& line) { progress_.note(line); };
-      client_ = std::make_unique<vlm::VlmClient>(std::move(c));
-    }
+    // A bad client configuration (an extra body that sets "model", say) stops the run before
+    // anything else; the client itself starts when there is something to draft.
+    if (http_) vlm::VlmClient check(o.client);
   }
 
   void run() {
@@ -227,6 +227,7 @@ class Drafter {
       progress_.finish();
       return;
     }
+    if (http_) start_client();
 
     std::unique_ptr<ImagePrefetcher> prefetch;
     if (http_) {
@@ -245,23 +246,51 @@ class Drafter {
     while (true) {
       // A frame whose images are still being encoded waits, unless there is nothing else to do:
       // blocking here would stop the event loop with requests in flight.
-      while (next < todo.size() && (!http_ || client_->pending() < queue_target) && !limit_reached() &&
+      while (next < todo.size() && !gave_up() && (!http_ || client_->pending() < queue_target) && !limit_reached() &&
              (!prefetch || client_->pending() == 0 || prefetch->ready(next))) {
         activate(frames[todo[next].first], std::move(todo[next].second), prefetch ? prefetch->take(next) : FrameImages{});
         ++next;
       }
       if (!http_ || client_->pending() == 0) {
-        if (next >= todo.size() || limit_reached()) break;
+        if (next >= todo.size() || limit_reached() || gave_up()) break;
         continue;
       }
       for (vlm::Result& r : client_->poll(100)) on_result(std::move(r));
       if (frames_.size() > 64) retire_frames();
+      progress_.set_status(server_status());
+      progress_.add(0);  // a line every interval, also while waiting for a server
+    }
+    if (gave_up()) {
+      report_.gave_up = client_->gave_up();
+      for (size_t i = next; i < todo.size(); ++i) report_.not_started += static_cast<int64_t>(todo[i].second.size());
+      progress_.note("drafts: stopped: " + report_.gave_up + "; what arrived is stored, a rerun asks for the rest");
     }
     progress_.finish();
   }
 
  private:
   bool limit_reached() const { return o_.limit > 0 && started_ >= o_.limit; }
+  bool gave_up() const { return client_ && !client_->gave_up().empty(); }
+
+  // Before anything is sent: every server answers and serves the model (the give-up bound
+  // counts from the client's start, after this).
+  void start_client() {
+    if (o_.preflight) vlm::preflight(o_.client);
+    vlm::ClientConfig c = o_.client;
+    // Failed attempts are worth a line each (the client redacts the key from them).
+    if (o_.log && !c.log) c.log = [this](const std::string& line) { progress_.note(line); };
+    client_ = std::make_unique<vlm::VlmClient>(std::move(c));
+  }
+
+  std::string server_status() const {
+    const auto failing = client_->failing_for_s();
+    if (!failing) return "";
+    char b[160];
+    const double bound = client_->config().give_up_after_s;
+    if (bound > 0) std::snprintf(b, sizeof b, "every server failing for %.0f s (giving up at %.0f s)", *failing, bound);
+    else std::snprintf(b, sizeof b, "every server failing for %.0f s", *failing);
+    return b;
+  }
 
   void activate(const FrameRecord& f, std::vector<db::Item> items, FrameImages images) {
     auto fw = std::make_unique<FrameWork>();
@@ -317,7 +346,7 @@ class Drafter {
     std::vector<std::string> failures = j.failures;
     if (!j.review_note.empty()) failures.insert(failures.begin(), j.review_note);
     if (j.item.layer == "L2") return drafts::l2_prompt(in_.prompts, ctx, failures, j.attempt);
-    if (j.item.layer == "L3") return drafts::l3_prompt(in_.prompts, ctx, *j.cdqa, *j.tpl, *j.fw->l2, failures, j.attempt);
+    if (j.item.layer == "L3") return drafts::l3_prompt(in_.prompts, ctx, *j.cdqa, *j.tpl, *j.fw->l2, failures, j.attempt, &in_.templates);
     return drafts::l4_prompt(in_.prompts, ctx, in_.rules, *j.fw->l2, failures, j.attempt);
   }
 
@@ -347,8 +376,9 @@ class Drafter {
     const vlm::ClientConfig& c = client_->config();
     const auto& lp = in_.prompts.layer(job->item.layer);
     job->prompt = prompt_for(*job);
-    job->params = {{"temperature", c.temperature}, {"seed", c.seed}, {"max_tokens", c.max_tokens},
+    job->params = {{"temperature", c.temperature}, {"seed", c.seed}, {"max_tokens", job->max_tokens > 0 ? job->max_tokens : c.max_tokens},
                    {"image_pixel_budget", o_.image_pixel_budget}, {"schema_name", lp.schema_name}};
+    if (!c.extra_body.empty()) job->params["extra_body"] = json::parse(c.extra_body);
     const auto& im = job->fw->images;
     job->image_hashes = json::array({image_record(*im.ego), image_record(*im.road)});
     const std::vector<std::string> image_keys = {
@@ -372,6 +402,7 @@ class Drafter {
                  vlm::text_part(caption2), vlm::image_part(vlm::data_url_of(im.road)), vlm::text_part(job->prompt)};
     req.schema_json = lp.schema.dump();
     req.schema_name = lp.schema_name;
+    if (job->max_tokens > 0) req.max_tokens = job->max_tokens;
     const vlm::Ticket t = client_->submit(std::move(req));
     in_flight_[t] = std::move(job);
   }
@@ -381,6 +412,17 @@ class Drafter {
     if (it == in_flight_.end()) return;
     std::unique_ptr<Job> job = std::move(it->second);
     in_flight_.erase(it);
+    if (r.status == vlm::ResultStatus::GaveUp) {
+      // Never answered: nothing to store; the item stays undrafted for a rerun.
+      ++report_.no_draft;
+      done_with(job->fw, 1);
+      if (job->item.layer == "L2") {
+        report_.blocked += static_cast<int64_t>(job->fw->waiting.size());
+        progress_.add(static_cast<int64_t>(job->fw->waiting.size()), static_cast<int64_t>(job->fw->waiting.size()));
+        job->fw->waiting.clear();
+      }
+      return;
+    }
     ++report_.requests_sent;
     db::CachedResponse c;
     c.request_key = job->key;
@@ -409,7 +451,7 @@ class Drafter {
   drafts::Evaluation evaluate(const Job& j, const std::string& content) const {
     const auto& ctx = *j.fw->ctx;
     if (j.item.layer == "L2") return drafts::evaluate_l2(content, ctx, in_.prompts, in_.rules);
-    if (j.item.layer == "L3") return drafts::evaluate_l3(content, ctx, *j.cdqa, *j.tpl, in_.prompts, in_.rules);
+    if (j.item.layer == "L3") return drafts::evaluate_l3(content, ctx, *j.cdqa, *j.tpl, in_.prompts, in_.rules, &in_.templates);
     return drafts::evaluate_l4(content, ctx, in_.prompts, in_.rules);
   }
 
@@ -418,13 +460,23 @@ class Drafter {
   void handle(std::unique_ptr<Job> job, const db::CachedResponse& r, bool store) {
     const bool answered = r.status == "ok" || r.status == "truncated";
     drafts::Evaluation ev;
+    bool cut = false;
+    if (answered) ev = evaluate(*job, r.content);
     if (r.status == "truncated") {
-      ev.checks.push_back({"schema", false, {"the answer was cut off at max_tokens (finish_reason length)"}});
-      ev.failures.push_back("schema: the answer was cut off at the token limit; answer more briefly");
-    } else if (answered) {
-      ev = evaluate(*job, r.content);
+      // finish_reason "length" with complete JSON that fits the schema is an answer like any
+      // other (recorded as such); an answer really cut off is asked again, once, with room.
+      const bool schema_ok = !ev.checks.empty() && ev.checks.front().check == "schema" && ev.checks.front().passed;
+      if (schema_ok) {
+        ++report_.truncated_accepted;
+      } else {
+        cut = true;
+        ev = drafts::cut_off(job->params.value("max_tokens", 0));
+        ev.annotation = {{"unparsed_content", r.content}, {"finish_reason", "length"},
+                         {"max_tokens", job->params.value("max_tokens", 0)}};
+      }
     }
-    const bool keep = answered && (ev.passed() || job->attempt >= effective_attempts());
+    const bool grow = cut && !job->length_reask;  // the one re-ask with a larger max_tokens
+    const bool keep = answered && (ev.passed() || (job->attempt >= effective_attempts() && !grow));
     db::Transaction tx(db_.conn());
     if (store) db::store_response(db_.conn(), r);
     db::DraftAttempt a{job->item.item_id, job->attempt, job->key,
@@ -443,7 +495,9 @@ class Drafter {
       v.drafter = http_ ? "http" : "offline";
       v.model = http_ ? client_->config().model : drafts::kOfflineModel;
       v.server_model = r.server_model;
-      v.params_json = job->params.dump();
+      json params = job->params;
+      if (r.status == "truncated") params["finish_reason"] = "length";
+      v.params_json = params.dump();
       v.prompt_sha256 = http_ ? sha256_hex(job->prompt) : "";
       v.prompts_version = in_.prompts.version + "@" + in_.prompts.sha256.substr(0, 16);
       v.image_hashes_json = job->image_hashes.dump();
@@ -472,10 +526,16 @@ class Drafter {
       }
       return;
     }
+    if (!ev.passed()) print_failures(*job, ev);
     if (!keep) {
       ++report_.reasks;
       job->failures = ev.failures;
       ++job->attempt;
+      if (grow) {
+        const int now = job->params.value("max_tokens", client_->config().max_tokens);
+        job->max_tokens = o_.max_tokens_after_cut > 0 ? std::max(o_.max_tokens_after_cut, now) : 2 * now;
+        job->length_reask = true;
+      }
       attempt(std::move(job));
       return;
     }
@@ -489,6 +549,18 @@ class Drafter {
   }
 
   int effective_attempts() const { return http_ ? o_.max_attempts : 1; }  // offline drafts are deterministic
+
+  // The first check failures of a run, in the words the re-ask prompt uses.
+  void print_failures(const Job& j, const drafts::Evaluation& ev) {
+    if (printed_ > o_.print_failures) return;
+    if (printed_++ == o_.print_failures) {
+      progress_.note("drafts: further check failures are not printed; covlm stats --work DB --failures lists them all");
+      return;
+    }
+    std::string s;
+    for (const auto& f : ev.failures) s += (s.empty() ? "" : " | ") + f;
+    progress_.note("drafts: " + j.item.item_id + " attempt " + std::to_string(j.attempt) + " failed checks: " + s);
+  }
 
   void done_with(FrameWork* w, int failed) {
     --w->outstanding;
@@ -517,6 +589,7 @@ class Drafter {
   std::map<std::string, std::pair<int, std::string>> regen_;  // item -> new version number, review note
   std::string error_;
   int64_t started_ = 0;
+  int printed_ = 0;
 
  public:
   size_t encodings() const { return cache_.encode_count(); }
@@ -564,14 +637,11 @@ CheckStageReport run_check_stage(const DraftOptions& o) {
     const CdqaItem* item = nullptr;
     for (const auto& c : ctx->cdqa)
       if (c.template_id == it.template_id) item = &c;
-    const json a = json::parse(v.content_json);
-    drafts::Evaluation ev;
-    if (a.contains("unparsed_content")) {
-      ev.checks.push_back({"schema", false, {"the answer did not parse"}});
-      ev.failures.push_back("schema: the answer did not parse");
-    } else {
-      ev = drafts::recheck(it.layer, a, *ctx, item, in.templates.find(it.template_id), in.prompts, in.rules);
-    }
+    // Whatever a stored version holds (a model's odd types, a hand edit), the recheck reports
+    // it as failed checks; it never stops the stage.
+    const json a = json::parse(v.content_json, nullptr, false);
+    const drafts::Evaluation ev =
+        drafts::recheck(it.layer, a, *ctx, item, in.templates.find(it.template_id), in.prompts, in.rules, &in.templates);
     const std::string status = ev.passed() ? "passed" : "failed_checks";
     bool same = status == v.draft_status && ev.checks.size() == v.checks.size();
     for (size_t i = 0; same && i < ev.checks.size(); ++i)

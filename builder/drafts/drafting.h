@@ -33,6 +33,10 @@ struct DraftOptions {
   std::vector<std::string> layers{"L2", "L3", "L4"};
   int64_t limit = 0;                    // draft at most this many items in this run (0: all)
   bool regenerate = false;              // draft the items reviewers asked to regenerate, not new ones
+  bool preflight = true;                // GET /v1/models on each server before drafting (http)
+  int print_failures = 20;              // check failures printed per run (all are in covlm stats --failures)
+  int max_tokens_after_cut = 0;         // the one re-ask of an answer cut at max_tokens (0: twice max_tokens)
+  double progress_interval_s = 10;      // a progress line this often when the log is not a terminal
   FILE* log = stderr;
 };
 
@@ -47,6 +51,9 @@ struct DraftReport {
   int64_t requests_sent = 0;     // answered over HTTP in this run
   int64_t cache_hits = 0;        // answers replayed from the request cache
   int64_t reasks = 0;            // attempts after a failed check
+  int64_t truncated_accepted = 0;  // finish_reason "length" with complete, schema-valid JSON: kept
+  int64_t not_started = 0;       // items this run did not get to (it gave up)
+  std::string gave_up;           // why the run stopped early ("" when it did not): each server's last error
   size_t image_encodings = 0;
   double seconds = 0;
 };

@@ -5,21 +5,14 @@
 #include <cmath>
 #include <set>
 
+#include "builder/drafts/answer_checks.h"
+#include "builder/drafts/check_table.h"
+#include "builder/util/utf8.h"
+
 namespace covlm::drafts {
 namespace {
 
 using json = nlohmann::json;
-
-std::string lower_alnum(const std::string& s) {
-  std::string out;
-  for (char c : s) {
-    const auto u = static_cast<unsigned char>(c);
-    if (std::isalnum(u)) out.push_back(static_cast<char>(std::tolower(u)));
-    else if (!out.empty() && out.back() != ' ') out.push_back(' ');
-  }
-  while (!out.empty() && out.back() == ' ') out.pop_back();
-  return out;
-}
 
 // A model sometimes wraps its JSON in a Markdown fence despite the schema.
 std::string strip_fence(const std::string& s) {
@@ -31,6 +24,18 @@ std::string strip_fence(const std::string& s) {
   return s.substr(body + 1, close - body - 1);
 }
 
+// "field 'answer' is a number, expected a string" for each present field of the wrong type.
+std::vector<std::string> type_problems(const json& j, const std::vector<std::string>& fields) {
+  std::vector<std::string> out;
+  for (const auto& f : fields)
+    if (j.is_object() && j.contains(f) && !j[f].is_string())
+      out.push_back("field '" + f + "' is " +
+                    (j[f].is_null() ? std::string("null")
+                                    : std::string(j[f].is_array() || j[f].is_object() ? "an " : "a ") + j[f].type_name()) +
+                    ", expected a string");
+  return out;
+}
+
 // Parses the content and checks the schema's required string fields; the first failure says
 // what was expected.
 std::optional<json> parse_object(const std::string& content, const LayerPrompt& lp, std::vector<std::string>& problems) {
@@ -38,7 +43,7 @@ std::optional<json> parse_object(const std::string& content, const LayerPrompt& 
   try {
     j = json::parse(strip_fence(content));
   } catch (const json::parse_error&) {
-    const std::string head = content.substr(0, 80);
+    const std::string head = utf8_prefix(content, 80);
     problems.push_back("the answer is not a JSON object (starts \"" + head + "\")");
     return std::nullopt;
   }
@@ -46,10 +51,9 @@ std::optional<json> parse_object(const std::string& content, const LayerPrompt& 
     problems.push_back("the answer is JSON but not an object");
     return std::nullopt;
   }
-  for (const auto& f : lp.required) {
+  for (const auto& f : lp.required)
     if (!j.contains(f)) problems.push_back("missing field '" + f + "'");
-    else if (!j[f].is_string()) problems.push_back("field '" + f + "' is not a string");
-  }
+  for (auto& p : type_problems(j, lp.required)) problems.push_back(std::move(p));
   const json& props = lp.schema.at("properties");
   for (const auto& [k, v] : j.items())
     if (!props.contains(k)) problems.push_back("unexpected field '" + k + "'");
@@ -66,8 +70,10 @@ checks::DraftText draft_text(const std::string& layer, const json& fields, const
   checks::DraftText d;
   d.layer = layer;
   for (const auto& n : names) {
+    // A field of the wrong type is reported as such (type_problems), not also as missing.
+    if (fields.is_object() && fields.contains(n) && !fields[n].is_string()) continue;
     d.required_fields.push_back(n);
-    if (fields.contains(n) && fields[n].is_string()) d.fields[n] = fields[n].get<std::string>();
+    if (fields.is_object() && fields.contains(n)) d.fields[n] = fields[n].get<std::string>();
   }
   return d;
 }
@@ -77,18 +83,12 @@ void add_check(Evaluation& e, const std::string& name, const std::vector<std::st
   for (const auto& m : messages) e.failures.push_back(name + ": " + m);
 }
 
-// The five checks over the text fields; a schema failure reported before them.
-void run_five(Evaluation& e, const checks::DraftText& d, const FrameContext& ctx, const Rules& rules,
-              std::vector<std::string> schema_problems) {
-  for (const auto& f : checks::check_schema(d)) schema_problems.push_back(f.message);
-  add_check(e, "schema", schema_problems);
-  std::map<checks::Check, std::vector<std::string>> by;
-  for (auto&& part : {checks::check_direction(d, ctx.table), checks::check_object_source(d, ctx.table),
-                      checks::check_target_separation(d, rules), checks::check_future_exclusion(d, rules)})
-    for (const auto& f : part) by[f.check].push_back(f.message);
-  for (checks::Check c : {checks::Check::Direction, checks::Check::ObjectSource, checks::Check::TargetSeparation,
-                          checks::Check::FutureExclusion})
-    add_check(e, std::string(checks::check_name(c)), by[c]);
+// Every check of the table that applies to this draft, in table order.
+void run_table(Evaluation& e, const CheckInput& in) {
+  for (const CheckRow& row : check_table()) {
+    const CheckOutcome o = row.run(in);
+    if (o.applies) add_check(e, std::string(checks::check_name(row.check)), o.failures);
+  }
 }
 
 Evaluation unparsed(const std::vector<std::string>& problems) {
@@ -121,48 +121,59 @@ std::optional<double> number_in(const std::string& s) {
   return std::nullopt;
 }
 
-bool is_na(const std::string& s) {
-  const std::string l = lower_alnum(s);
-  return l == "n a" || l == "na" || l == "none" || l.empty();
-}
-
 Evaluation check_l3(const json& annotation, const FrameContext& ctx, const CdqaItem* item, const CdqaTemplate* tpl,
-                    const Rules& rules, std::vector<std::string> schema_problems) {
+                    const TemplateSet* templates, const Rules& rules, std::vector<std::string> schema_problems) {
   Evaluation e;
   e.annotation = annotation;
-  run_five(e, draft_text("L3", annotation, {"answer", "reason"}), ctx, rules, std::move(schema_problems));
-  if (!tpl || !item || !tpl->rule_computed()) return e;
-  std::vector<std::string> msgs;
-  const std::string final_answer = annotation.value("answer", std::string());
-  const std::string drafted = annotation.value("drafted_answer", final_answer);
-  if (!answer_agrees(*tpl, drafted, final_answer))
-    msgs.push_back("the records give \"" + final_answer + "\" but the draft answered \"" + drafted +
-                   "\"; the reason must support \"" + final_answer + "\"");
-  // A reason naming another option and not the recomputed one argues against it.
-  if (tpl->answer_form == "option") {
-    const std::string reason = " " + lower_alnum(annotation.value("reason", std::string())) + " ";
-    const bool names_final = reason.find(" " + lower_alnum(final_answer) + " ") != std::string::npos;
-    for (const auto& opt : tpl->options)
-      if (lower_alnum(opt) != lower_alnum(final_answer) && !names_final &&
-          reason.find(" " + lower_alnum(opt) + " ") != std::string::npos)
-        msgs.push_back("the reason says \"" + opt + "\" but the records give \"" + final_answer + "\"");
-  }
-  add_check(e, kRuleAnswerCheck, msgs);
+  const checks::DraftText text = draft_text("L3", annotation, {"answer", "reason"});
+  run_table(e, {"L3", e.annotation, text, ctx, rules, item, tpl, templates, std::move(schema_problems)});
   return e;
 }
 
 }  // namespace
 
+std::string lower_alnum(const std::string& s) {
+  std::string out;
+  for (char c : s) {
+    const auto u = static_cast<unsigned char>(c);
+    if (std::isalnum(u)) out.push_back(static_cast<char>(std::tolower(u)));
+    else if (!out.empty() && out.back() != ' ') out.push_back(' ');
+  }
+  while (!out.empty() && out.back() == ' ') out.pop_back();
+  return out;
+}
+
+// A field's text; a field that is missing or not a string reads as "". Every reader of a stored
+// answer goes through here (or checks the type first): a model's number or list where a string
+// belongs is a check failure, never an exception.
+std::string text_of(const json& j, const std::string& key) {
+  if (!j.is_object()) return "";
+  auto it = j.find(key);
+  return it != j.end() && it->is_string() ? it->get<std::string>() : std::string();
+}
+
+bool is_na(const std::string& s) {
+  const std::string l = lower_alnum(s);
+  return l == "n a" || l == "na" || l == "none" || l.empty();
+}
+
+
+std::optional<size_t> option_index(const std::vector<std::string>& options, const std::string& answer) {
+  const std::string d = lower_alnum(answer);
+  // "B" or "B. Farther": an option letter stands for that option.
+  if (!d.empty() && std::isalpha(static_cast<unsigned char>(d[0])) && (d.size() == 1 || d[1] == ' ')) {
+    const auto k = static_cast<size_t>(d[0] - 'a');
+    if (k < options.size() && (d.size() == 1 || d.substr(2) == lower_alnum(options[k]))) return k;
+  }
+  for (size_t k = 0; k < options.size(); ++k)
+    if (d == lower_alnum(options[k])) return k;
+  return std::nullopt;
+}
+
 bool answer_agrees(const CdqaTemplate& tpl, const std::string& drafted, const std::string& recomputed) {
   if (tpl.answer_form == "option") {
-    const std::string d = lower_alnum(drafted), want = lower_alnum(recomputed);
-    // "B" or "B. Farther": an option letter stands for that option.
-    if (!d.empty() && std::isalpha(static_cast<unsigned char>(d[0])) && (d.size() == 1 || d[1] == ' ')) {
-      const auto k = static_cast<size_t>(d[0] - 'a');
-      if (k < tpl.options.size() && (d.size() == 1 || d.substr(2) == lower_alnum(tpl.options[k])))
-        return lower_alnum(tpl.options[k]) == want;
-    }
-    return d == want;
+    if (const auto k = option_index(tpl.options, drafted)) return lower_alnum(tpl.options[*k]) == lower_alnum(recomputed);
+    return lower_alnum(drafted) == lower_alnum(recomputed);
   }
   if (tpl.answer_form == "distance") {
     if (is_na(recomputed) || is_na(drafted)) return is_na(recomputed) == is_na(drafted);
@@ -171,10 +182,12 @@ bool answer_agrees(const CdqaTemplate& tpl, const std::string& drafted, const st
   }
   if (tpl.answer_form == "token_and_factor") {
     const auto a = ids_in(drafted), b = ids_in(recomputed);
-    if (b.empty()) return a.empty();
+    if (b.empty()) return is_na(drafted);  // not any text without an id ("banana")
     return !a.empty() && *a.begin() == *b.begin() && a.size() == 1;
   }
-  return ids_in(drafted) == ids_in(recomputed);  // token lists
+  // Token lists: the drafted answer must be a list of ids at all ("banana" is not "[]").
+  const auto a = id_list(drafted);
+  return a && std::set<std::string>(a->begin(), a->end()) == ids_in(recomputed);
 }
 
 std::string l4_text(const json& l4, const Rules& rules) {
@@ -182,7 +195,7 @@ std::string l4_text(const json& l4, const Rules& rules) {
   std::string s;
   for (size_t i = 0; i < 3; ++i) {
     const std::string heading = i < rules.l4.part_headings.size() ? rules.l4.part_headings[i] : "";
-    s += (i ? "\n" : "") + heading + " " + l4.value(kFields[i], std::string());
+    s += (i ? "\n" : "") + heading + " " + text_of(l4, kFields[i]);
   }
   return s;
 }
@@ -195,12 +208,13 @@ Evaluation evaluate_l2(const std::string& content, const FrameContext& ctx, cons
   Evaluation e;
   e.annotation = json::object();
   for (const auto& f : lp.required) e.annotation[f] = j->value(f, json(""));
-  run_five(e, draft_text("L2", *j, lp.required), ctx, rules, problems);
+  const checks::DraftText text = draft_text("L2", *j, lp.required);
+  run_table(e, {"L2", e.annotation, text, ctx, rules, nullptr, nullptr, nullptr, problems});
   return e;
 }
 
 Evaluation evaluate_l3(const std::string& content, const FrameContext& ctx, const CdqaItem& item,
-                       const CdqaTemplate& tpl, const PromptSet& p, const Rules& rules) {
+                       const CdqaTemplate& tpl, const PromptSet& p, const Rules& rules, const TemplateSet* templates) {
   std::vector<std::string> problems;
   auto j = parse_object(content, p.layer("L3"), problems);
   if (!j) return unparsed(problems);
@@ -214,7 +228,7 @@ Evaluation evaluate_l3(const std::string& content, const FrameContext& ctx, cons
     a["answer"] = released_answer_text(ctx, item);
     a["rule_answer"] = item.rule_answer;
   }
-  return check_l3(a, ctx, &item, &tpl, rules, problems);
+  return check_l3(a, ctx, &item, &tpl, templates, rules, problems);
 }
 
 Evaluation evaluate_l4(const std::string& content, const FrameContext& ctx, const PromptSet& p, const Rules& rules) {
@@ -225,27 +239,66 @@ Evaluation evaluate_l4(const std::string& content, const FrameContext& ctx, cons
   Evaluation e;
   e.annotation = json::object();
   for (const auto& f : lp.required) e.annotation[f] = j->value(f, json(""));
-  run_five(e, draft_text("L4", *j, {"scene_overview", "critical_objects_v2x", "decision_reasoning"}), ctx, rules,
-           problems);
+  const checks::DraftText text = draft_text("L4", *j, {"scene_overview", "critical_objects_v2x", "decision_reasoning"});
+  run_table(e, {"L4", e.annotation, text, ctx, rules, nullptr, nullptr, nullptr, problems});
+  return e;
+}
+
+Evaluation cut_off(int max_tokens) {
+  const std::string limit = std::to_string(max_tokens);
+  Evaluation e;
+  e.checks.push_back({"schema", false, {"the answer was cut off at max_tokens (" + limit + ", finish_reason length); answer more briefly"}});
+  e.failures.push_back("schema: " + e.checks.back().messages.front());
   return e;
 }
 
 Evaluation recheck(const std::string& layer, const json& annotation, const FrameContext& ctx, const CdqaItem* item,
-                   const CdqaTemplate* tpl, const PromptSet& p, const Rules& rules) {
+                   const CdqaTemplate* tpl, const PromptSet& p, const Rules& rules, const TemplateSet* templates) {
+  // An answer that did not parse is judged again from its text, so the checks stage says what
+  // drafting said ("not a JSON object (starts ...)"), not something vaguer.
+  if (annotation.is_object() && annotation.contains("unparsed_content")) {
+    const std::string content = text_of(annotation, "unparsed_content");
+    if (text_of(annotation, "finish_reason") == "length") {
+      const json& n = annotation.contains("max_tokens") ? annotation["max_tokens"] : json();
+      Evaluation e = cut_off(n.is_number_integer() ? n.get<int>() : 0);
+      e.annotation = annotation;
+      return e;
+    }
+    Evaluation e;
+    if (layer == "L2") e = evaluate_l2(content, ctx, p, rules);
+    else if (layer == "L4") e = evaluate_l4(content, ctx, p, rules);
+    else if (item && tpl) e = evaluate_l3(content, ctx, *item, *tpl, p, rules, templates);
+    else e = unparsed({"the answer did not parse"});
+    e.annotation = annotation;
+    return e;
+  }
   Evaluation e;
   e.annotation = annotation;
+  if (!annotation.is_object()) {
+    add_check(e, "schema", {"the stored annotation is not a JSON object"});
+    return e;
+  }
   if (layer == "L2") {
-    run_five(e, draft_text("L2", annotation, p.layer("L2").required), ctx, rules, {});
+    const auto& req = p.layer("L2").required;
+    const checks::DraftText text = draft_text("L2", annotation, req);
+    run_table(e, {"L2", e.annotation, text, ctx, rules, nullptr, nullptr, nullptr, type_problems(annotation, req)});
   } else if (layer == "L4") {
-    std::vector<std::string> problems;
-    const std::string role = annotation.value("trajectory_grounded_infra_role", std::string());
+    const auto& req = p.layer("L4").required;
+    std::vector<std::string> problems = type_problems(annotation, req);
+    const auto& role = annotation.contains("trajectory_grounded_infra_role") ? annotation["trajectory_grounded_infra_role"] : json();
     const auto& allowed = p.layer("L4").schema["properties"]["trajectory_grounded_infra_role"]["enum"];
-    if (std::find(allowed.begin(), allowed.end(), json(role)) == allowed.end())
-      problems.push_back("field 'trajectory_grounded_infra_role' is '" + role + "', expected one of " + allowed.dump());
-    run_five(e, draft_text("L4", annotation, {"scene_overview", "critical_objects_v2x", "decision_reasoning"}), ctx,
-             rules, problems);
+    if (role.is_string() && std::find(allowed.begin(), allowed.end(), role) == allowed.end())
+      problems.push_back("field 'trajectory_grounded_infra_role' is '" + role.get<std::string>() + "', expected one of " +
+                         allowed.dump());
+    const checks::DraftText text =
+        draft_text("L4", annotation, {"scene_overview", "critical_objects_v2x", "decision_reasoning"});
+    run_table(e, {"L4", e.annotation, text, ctx, rules, nullptr, nullptr, nullptr, problems});
   } else {
-    return check_l3(annotation, ctx, item, tpl, rules, {});
+    // The model's own answer of a rule-computed template is kept as drafted_answer; its type
+    // problem is stated as drafting stated it, under the name the model was asked for.
+    json asked = annotation;
+    if (tpl && tpl->rule_computed() && annotation.contains("drafted_answer")) asked["answer"] = annotation["drafted_answer"];
+    return check_l3(annotation, ctx, item, tpl, templates, rules, type_problems(asked, {"answer", "reason"}));
   }
   return e;
 }

@@ -2,6 +2,7 @@
 
 #include <cstdio>
 
+#include "builder/drafts/answer_checks.h"
 #include "builder/drafts/prompts.h"
 
 namespace covlm::drafts {
@@ -51,9 +52,10 @@ std::string behavior_option(MotionState m) {
   }
 }
 
-std::string risk_option(const ObjectRecord& r) {
-  if (r.motion == MotionState::Parked || r.distance_m > 60) return "Low";
-  return r.distance_m <= 30 ? "High" : "Medium";
+std::string risk_option(const ObjectRecord& r, const RecordConsistencyRules* rc) {
+  const double high = rc ? rc->risk_high_max_distance_m : 30, low = rc ? rc->risk_low_min_distance_m : 60;
+  if (r.motion == MotionState::Parked || r.distance_m > low) return "Low";
+  return r.distance_m <= high ? "High" : "Medium";
 }
 
 std::string rule_reason(const FrameContext& ctx, const CdqaItem& item, const std::string& answer) {
@@ -120,16 +122,23 @@ json offline_l3(const FrameContext& ctx, const CdqaItem& item, const CdqaTemplat
     j["reason"] = "The frame has no object for this question.";
     return j;
   }
-  if (t == "object_behavior_1" || t == "object_behavior_2") {
-    j["answer"] = behavior_option(a->record->motion);
+  // With rules that hold behaviour and risk answers to the records, the offline answer is the
+  // one the records give, so it passes record_consistency by construction.
+  const RecordConsistencyRules* rc = rules.record_consistency ? &*rules.record_consistency : nullptr;
+  if (is_behavior_template(t)) {
+    std::optional<RecordedBehavior> recorded;
+    if (rc) recorded = recorded_behavior(*a->record, *rc);
+    j["answer"] = recorded ? recorded->option : behavior_option(a->record->motion);
     j["reason"] = "[" + a->id + "] is " + motion_phrase(a->record->motion) + ".";
   } else if (t == "risk_without_roadside") {
-    j["answer"] = a->record->source == SourceView::InfraOnly ? "Low" : risk_option(*a->record);
-    j["reason"] = a->record->source == SourceView::InfraOnly
-                      ? "Without the roadside view [" + a->id + "] is not observed, so no risk is attributed to it."
-                      : "[" + a->id + "] is " + m1(a->record->distance_m) + " away.";
+    // Without the roadside view an object only it sees gets no risk, unless its record rules
+    // "Low" out.
+    const bool unseen = a->record->source == SourceView::InfraOnly && (!rc || risk_inconsistency("Low", *a, *rc).empty());
+    j["answer"] = unseen ? "Low" : risk_option(*a->record, rc);
+    j["reason"] = unseen ? "Without the roadside view [" + a->id + "] is not observed, so no risk is attributed to it."
+                         : "[" + a->id + "] is " + m1(a->record->distance_m) + " away.";
   } else if (t == "risk_with_roadside") {
-    j["answer"] = risk_option(*a->record);
+    j["answer"] = risk_option(*a->record, rc);
     j["reason"] = "[" + a->id + "] is " + m1(a->record->distance_m) + " away and " + motion_phrase(a->record->motion) + ".";
   } else if (t == "attention_priority" || t == "counterfactual_priority") {
     std::vector<const IdentifiedObject*> ranked;
@@ -156,7 +165,8 @@ json offline_l3(const FrameContext& ctx, const CdqaItem& item, const CdqaTemplat
     const bool changes = change && change->rule_answer == json("Yes");
     const IdentifiedObject* nearest = only_road.empty() ? nullptr : only_road.front();
     if (t == "unsafe_maneuvers") {
-      j["answer"] = changes && nearest ? "Accelerating or keeping speed toward [" + nearest->id + "]" : std::string("None");
+      // The maneuver options' own texts (answer_form holds the list to them).
+      j["answer"] = changes && nearest ? "Accelerate to clear intersection, Maintain current speed" : std::string("None");
       j["reason"] = changes && nearest ? "[" + nearest->id + "] lies near the ego's path." : std::string("No roadside-only object lies near the ego's path.");
     } else {
       j["answer"] = nearest ? "[" + nearest->id + "]: " + (changes ? "the ego must yield to it" : "no change to the decision")

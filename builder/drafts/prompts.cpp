@@ -148,7 +148,8 @@ std::string released_answer_text(const FrameContext& ctx, const CdqaItem& item) 
 }
 
 std::string l3_prompt(const PromptSet& p, const FrameContext& ctx, const CdqaItem& item, const CdqaTemplate& tpl,
-                      const json& l2, const std::vector<std::string>& failures, int attempt) {
+                      const json& l2, const std::vector<std::string>& failures, int attempt,
+                      const TemplateSet* templates) {
   std::string form, options;
   if (tpl.answer_form == "option") {
     form = "one of the options";
@@ -160,6 +161,11 @@ std::string l3_prompt(const PromptSet& p, const FrameContext& ctx, const CdqaIte
     form = "a distance such as \"7.3 m\", or N/A";
   } else if (tpl.answer_form == "token_and_factor" || tpl.answer_form == "token_and_text") {
     form = "an object id in brackets, then a short explanation; N/A when there is none";
+  } else if (const CdqaTemplate* choice = templates ? templates->find("maneuver_choice") : nullptr) {
+    // unsafe_maneuvers: answer_form holds the list to the maneuver options' texts.
+    form = "those of the maneuvers below that would be unsafe, separated by commas, or None";
+    options = "\nOptions: ";
+    for (size_t i = 0; i < choice->options.size(); ++i) options += (i ? "; " : "") + choice->options[i];
   } else {
     form = "a short list, or None";
   }

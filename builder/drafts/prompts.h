@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "builder/drafts/context.h"
+#include "builder/layers/templates.h"
 #include "builder/rules.h"
 
 namespace covlm::drafts {
@@ -41,7 +42,8 @@ std::string scene_description_text(const nlohmann::json& l2);
 std::string l2_prompt(const PromptSet& p, const FrameContext& ctx, const std::vector<std::string>& failures,
                       int attempt = 1);
 std::string l3_prompt(const PromptSet& p, const FrameContext& ctx, const CdqaItem& item, const CdqaTemplate& tpl,
-                      const nlohmann::json& l2, const std::vector<std::string>& failures, int attempt = 1);
+                      const nlohmann::json& l2, const std::vector<std::string>& failures, int attempt = 1,
+                      const TemplateSet* templates = nullptr);
 std::string l4_prompt(const PromptSet& p, const FrameContext& ctx, const Rules& rules, const nlohmann::json& l2,
                       const std::vector<std::string>& failures, int attempt = 1);
 

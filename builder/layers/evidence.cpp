@@ -235,6 +235,12 @@ std::vector<ObjectRecord> build_frame_evidence(const spd::Dataset& ds, const spd
     o.window_extent_sec = mr.window_extent_s;
     if (const TrackObservation* fo = nearest_observation(track, future, tol)) {
       if (auto ep = ego_position_at(ego, fo->t_us)) o.future_distance_m = (fo->pos - ep->head<2>()).norm();
+      if (const TrackObservation* now = nearest_observation(track, t0, tol)) {
+        const Eigen::Vector2d heading(std::cos(now->yaw), std::sin(now->yaw)), moved = fo->pos - now->pos;
+        o.future_speed_mps = instant_speed(track, fo->t_us);
+        o.future_heading_change_deg = std::abs(geom::wrap_angle(fo->yaw - now->yaw)) * kRadToDeg;
+        o.future_lateral_m = std::abs(heading.x() * moved.y() - heading.y() * moved.x());
+      }
     }
     out.push_back(std::move(o));
   }

@@ -65,6 +65,11 @@ struct ObjectRecord {
   double window_extent_sec = 0;
   // Distance from the ego 3 s later, if the track and the ego pose are observed then.
   std::optional<double> future_distance_m;
+  // The object's own next 3 s (rules-v2 "record_consistency"), if it is observed then: its
+  // speed, its heading change and how far it moved sideways of its heading now.
+  std::optional<double> future_speed_mps;
+  std::optional<double> future_heading_change_deg;
+  std::optional<double> future_lateral_m;
 };
 
 struct PlanRecord {

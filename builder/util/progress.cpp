@@ -30,7 +30,7 @@ std::string Progress::line() const {
   std::snprintf(b, sizeof b, "%s %lld/%lld  %.1f/s  elapsed %s  ETA %s  failures %lld", what_.c_str(),
                 static_cast<long long>(done_), static_cast<long long>(total_), rate, clock_text(el).c_str(),
                 clock_text(eta).c_str(), static_cast<long long>(failed_));
-  return b;
+  return status_.empty() ? std::string(b) : std::string(b) + "  " + status_;
 }
 
 void Progress::add(int64_t done, int64_t failed) {

@@ -17,6 +17,7 @@ class Progress {
   void set_total(int64_t total) { total_ = total; }
   void add(int64_t done, int64_t failed = 0);  // reports when due
   void note(const std::string& line);          // a line of its own, above the progress line
+  void set_status(std::string status) { status_ = std::move(status); }  // shown after the counts ("" none)
   void finish();                               // the summary line
   int64_t done() const { return done_; }
   int64_t failed() const { return failed_; }
@@ -25,7 +26,7 @@ class Progress {
  private:
   std::string line() const;
   FILE* out_;
-  std::string what_;
+  std::string what_, status_;
   int64_t total_, done_ = 0, failed_ = 0;
   double interval_s_;
   bool interactive_ = false;

@@ -115,6 +115,12 @@ std::string build_chat_body(const Sampling& sampling, const Request& request) {
                                  {"schema", json::parse(request.schema_json)},
                                  {"strict", true}}}};
   }
+  if (!sampling.extra_body.empty()) {
+    // Server-specific fields (vLLM's chat_template_kwargs, repetition_penalty, guided_json).
+    const json extra = json::parse(sampling.extra_body);
+    for (const auto& [k, v] : extra.items())
+      if (k != "model" && k != "messages") body[k] = v;
+  }
   const std::string skeleton = body.dump();
   if (spliced.empty()) return skeleton;
   size_t total = skeleton.size();

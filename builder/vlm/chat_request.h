@@ -39,6 +39,7 @@ struct Sampling {
   double temperature = 0.0;
   int64_t seed = 0;
   int max_tokens = 0;
+  std::string extra_body;  // a JSON object whose members are set in the body last; "" for none
 };
 
 // Throws std::invalid_argument (naming the caller id) for an empty request, an image part
@@ -46,7 +47,9 @@ struct Sampling {
 void validate_request(const Request& request);
 
 // The body of POST {base}/v1/chat/completions: one user message whose content is the parts in
-// order, temperature, seed, max_tokens and, with a schema, response_format json_schema strict.
+// order, temperature, seed, max_tokens and, with a schema, response_format json_schema strict;
+// then the members of sampling.extra_body (they may replace any field but model and messages,
+// which the client refuses when it is configured).
 std::string build_chat_body(const Sampling& sampling, const Request& request);
 
 }  // namespace covlm::vlm

@@ -19,9 +19,14 @@
 #include "builder/vlm/chat_reply.h"
 #include "builder/vlm/curl_transfer.h"
 #include "builder/vlm/endpoints.h"
+#include "covlm/version.h"
+
+#include <nlohmann/json.hpp>
 
 namespace covlm::vlm {
 namespace {
+
+using json = nlohmann::json;
 
 struct Job {
   Ticket ticket = 0;
@@ -34,6 +39,8 @@ struct Job {
   int bad_responses = 0;
   std::vector<uint16_t> failures_here;  // per endpoint, filled on the first failure
   Clock::time_point first_start{};
+  Clock::time_point failed_at{};  // of the last failed attempt, for the real wait before the retry
+  double backoff_s = 0;
 };
 
 // How one attempt ended, before deciding between a retry and a result.
@@ -59,6 +66,16 @@ ClientConfig validated(ClientConfig c) {
     fail("backoff base, cap and retry_after_cap must be >= 0");
   if (c.max_tokens < 1) fail("max_tokens must be >= 1");
   if (!std::isfinite(c.temperature) || c.temperature < 0) fail("temperature must be >= 0");
+  if (!(c.cooldown_cap_s >= 0)) fail("cooldown_cap_s must be >= 0");
+  if (!(c.give_up_after_s >= 0)) fail("give_up_after_s must be >= 0 (0: never)");
+  if (!c.extra_body.empty()) {
+    const json extra = json::parse(c.extra_body, nullptr, false);
+    if (!extra.is_object()) fail("extra body must be a JSON object, e.g. {\"repetition_penalty\": 1.05}");
+    for (const char* k : {"model", "messages"})
+      if (extra.contains(k)) fail(std::string("extra body must not set \"") + k + "\" (covlm sets it)");
+    c.extra_body = extra.dump();
+  }
+  if (c.user_agent.empty()) c.user_agent = std::string("covlm/") + kToolkitVersion;
   return c;
 }
 
@@ -101,6 +118,8 @@ const char* to_string(ResultStatus status) {
       return "transport_error";
     case ResultStatus::BadResponse:
       return "bad_response";
+    case ResultStatus::GaveUp:
+      return "gave_up";
   }
   return "unknown";
 }
@@ -127,6 +146,7 @@ struct VlmClient::Impl {
   std::multimap<Clock::time_point, Ticket> delayed;  // in backoff
   std::unordered_map<CURL*, std::unique_ptr<Transfer>> transfers;
   int in_flight = 0;
+  std::string gave_up;  // why, once every endpoint has been failing for give_up_after_s
 
   explicit Impl(ClientConfig c)
       : config(validated(std::move(c))),
@@ -143,6 +163,7 @@ struct VlmClient::Impl {
     headers = curl_slist_append(headers, "Content-Type: application/json");
     // Large bodies would otherwise wait for a 100-continue many servers never send.
     headers = curl_slist_append(headers, "Expect:");
+    headers = curl_slist_append(headers, ("User-Agent: " + config.user_agent).c_str());
     if (!api_key.empty())
       headers = curl_slist_append(headers, ("Authorization: Bearer " + api_key).c_str());
     if (headers == nullptr) throw std::runtime_error("vlm client: curl_slist_append failed");
@@ -167,6 +188,7 @@ struct VlmClient::Impl {
     job->sampling.temperature = config.temperature;
     job->sampling.seed = request.seed.value_or(config.seed);
     job->sampling.max_tokens = request.max_tokens.value_or(config.max_tokens);
+    job->sampling.extra_body = config.extra_body;
     job->request = std::move(request);
     const Ticket ticket = job->ticket;
     {
@@ -226,6 +248,11 @@ struct VlmClient::Impl {
       deliver(std::move(r), done);
       return;
     }
+    if (job.attempts > 0)
+      log("vlm: " + job.request.caller_id + ": attempt " + std::to_string(job.attempts + 1) + "/" +
+          std::to_string(config.max_retries + 1) + " to " + pool.endpoints()[static_cast<size_t>(endpoint)].display +
+          " after waiting " + format_seconds(seconds_between(job.failed_at, now)) + " s (backoff " +
+          format_seconds(job.backoff_s) + " s, then for a server out of cool-down)");
     ++job.attempts;
     ++in_flight;
     pool.started(endpoint);
@@ -313,8 +340,8 @@ struct VlmClient::Impl {
             a.retry_after_s >= 0
                 ? a.retry_after_s
                 : full_jitter_delay_s(pool.consecutive_failures(e) + 1, config.backoff_base_s,
-                                      config.backoff_cap_s, rng);
-        pool.failed(e, now, cooldown);
+                                      config.cooldown_cap_s, rng);
+        pool.failed(e, now, std::min(cooldown, config.cooldown_cap_s), a.error);
         break;
       }
     }
@@ -327,9 +354,12 @@ struct VlmClient::Impl {
       if (job.failures_here.empty()) job.failures_here.assign(pool.endpoints().size(), 0);
       uint16_t& fails = job.failures_here[static_cast<size_t>(e)];
       if (fails < std::numeric_limits<uint16_t>::max()) ++fails;
+      // The wait logged is the one that happens: stated when the retry starts (the backoff,
+      // then possibly longer, until an endpoint is out of cool-down).
       log("vlm: " + job.request.caller_id + ": attempt " + std::to_string(job.attempts) + "/" +
-          std::to_string(config.max_retries + 1) + " failed: " + a.error + "; retrying in " +
-          format_seconds(wait) + " s");
+          std::to_string(config.max_retries + 1) + " failed: " + a.error);
+      job.failed_at = now;
+      job.backoff_s = wait;
       delayed.emplace(after(now, wait), job.ticket);
       return;
     }
@@ -368,7 +398,7 @@ struct VlmClient::Impl {
                              &r.reasoning_content, &r.endpoint, &r.raw_body, &r.error})
         *s = redact(std::move(*s), api_key);
     }
-    if (r.status != ResultStatus::Ok)
+    if (r.status != ResultStatus::Ok && r.status != ResultStatus::GaveUp)  // giving up is said once
       log("vlm: " + r.caller_id + ": " + to_string(r.status) + ": " + r.error);
     jobs.erase(r.ticket);
     --pending;
@@ -389,11 +419,51 @@ struct VlmClient::Impl {
     }
   }
 
+  // Every request not answered yet is delivered as GaveUp: in flight (aborted), in backoff,
+  // waiting for an endpoint, never sent.
+  void give_up(Clock::time_point now, std::vector<Result>& done) {
+    if (gave_up.empty()) {
+      gave_up = "every server has failed for " + format_seconds(config.give_up_after_s) +
+                " s; last errors: " + pool.last_errors();
+      log("vlm: giving up: " + gave_up);
+    }
+    for (auto& [easy, transfer] : transfers) curl_multi_remove_handle(multi, easy);
+    transfers.clear();
+    in_flight = 0;
+    fresh.clear();
+    retry_ready.clear();
+    delayed.clear();
+    std::vector<Ticket> all;
+    for (const auto& [t, job] : jobs) all.push_back(t);
+    std::sort(all.begin(), all.end());
+    for (Ticket t : all) {
+      Result r = result_of(*jobs.at(t), now);
+      r.status = ResultStatus::GaveUp;
+      r.error = "not answered: " + gave_up;
+      deliver(std::move(r), done);
+    }
+  }
+
+  bool should_give_up(Clock::time_point now) const {
+    if (config.give_up_after_s <= 0 || !gave_up.empty()) return false;
+    const auto until = pool.all_failing_until(config.give_up_after_s);
+    return until && now >= *until;
+  }
+
   void step(std::vector<Result>& done) {
+    if (!gave_up.empty()) {
+      // Nothing is sent any more; what is submitted now is answered at once.
+      give_up(Clock::now(), done);
+      return;
+    }
     int running = 0;
     curl_multi_perform(multi, &running);
     collect(done);
     const Clock::time_point now = Clock::now();
+    if (should_give_up(now)) {
+      give_up(now, done);
+      return;
+    }
     promote_due(now);
     const int before = in_flight;
     start_ready(now, done);
@@ -411,6 +481,8 @@ struct VlmClient::Impl {
     if (!delayed.empty()) wait = std::min(wait, delayed.begin()->first - now);
     if (!fresh.empty() || !retry_ready.empty())
       if (auto end = pool.next_cooldown_end(now)) wait = std::min(wait, *end - now);
+    if (config.give_up_after_s > 0)
+      if (auto until = pool.all_failing_until(config.give_up_after_s)) wait = std::min(wait, *until - now);
     const auto ms = std::chrono::ceil<std::chrono::milliseconds>(wait).count();
     return static_cast<int>(std::max<int64_t>(0, ms));
   }
@@ -452,6 +524,14 @@ std::vector<Result> VlmClient::run_all(std::vector<Request> requests) {
 }
 
 size_t VlmClient::pending() const { return impl_->pending; }
+
+const std::string& VlmClient::gave_up() const { return impl_->gave_up; }
+
+std::optional<double> VlmClient::failing_for_s() const {
+  const auto since = impl_->pool.all_failing_until(0);
+  if (!since) return std::nullopt;
+  return seconds_between(*since, Clock::now());
+}
 
 std::vector<EndpointStats> VlmClient::endpoint_stats() const {
   std::vector<EndpointStats> out;

@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -27,12 +28,22 @@ struct ClientConfig {
   int max_retries = 5;               // retries after the first attempt, for any retryable failure
   int max_bad_response_retries = 2;  // of those, how many may follow an unusable 200
   double backoff_base_s = 1.0;
-  double backoff_cap_s = 60.0;
+  double backoff_cap_s = 60.0;       // a request's wait before its next retry
+  double cooldown_cap_s = 10.0;      // an endpoint's circuit-breaker cool-down (a server that
+                                     // comes back is tried again within this)
+  // When every endpoint has been failing this long (since its last success), the client stops:
+  // every request not yet answered is delivered as GaveUp, with each endpoint's last error.
+  // 0: never.
+  double give_up_after_s = 120.0;
   double retry_after_cap_s = 120.0;               // a server's Retry-After is obeyed up to this
   uint64_t backoff_seed = 0x636f766c6d2d766cULL;  // the jitter RNG's seed
   int max_tokens = 2048;
   int64_t seed = 0;
   double temperature = 0.0;
+  // A JSON object merged into every request body (server-specific fields); refused when it
+  // sets "model" or "messages". "" for none.
+  std::string extra_body;
+  std::string user_agent;  // "" : covlm/<toolkit version>
   bool use_proxy_from_env = false;  // false: http_proxy & co. are ignored; the URL is the peer
   // One line per failed attempt and per failed request (never the key); unset = silent.
   std::function<void(const std::string&)> log;
@@ -68,6 +79,12 @@ class VlmClient {
   std::vector<Result> run_all(std::vector<Request> requests);
 
   size_t pending() const;                             // submitted and not yet delivered
+  // Why the client gave up ("" while it has not): each endpoint's last error. After giving up,
+  // every request submitted is delivered as GaveUp without being sent.
+  const std::string& gave_up() const;
+  // How long every endpoint has been failing (since the latest of their last successes);
+  // nullopt while one of them is not failing.
+  std::optional<double> failing_for_s() const;
   std::vector<EndpointStats> endpoint_stats() const;  // from the polling thread
   const ClientConfig& config() const;
 

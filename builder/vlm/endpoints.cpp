@@ -1,5 +1,6 @@
 #include "builder/vlm/endpoints.h"
 
+#include <algorithm>
 #include <limits>
 #include <stdexcept>
 
@@ -30,8 +31,10 @@ std::string without_credentials(const std::string& url) {
 EndpointPool::EndpointPool(const std::vector<std::string>& base_urls, int max_in_flight_each)
     : max_in_flight_each_(max_in_flight_each) {
   if (base_urls.empty()) throw std::invalid_argument("vlm client: no endpoint base URLs");
+  const Clock::time_point created = Clock::now();
   for (const auto& base : base_urls) {
     Endpoint e;
+    e.healthy_at = created;
     e.base_url = base;
     e.url = chat_completions_url(base);
     e.display = without_credentials(base);
@@ -72,6 +75,9 @@ std::optional<Clock::time_point> EndpointPool::next_cooldown_end(Clock::time_poi
 
 void EndpointPool::started(int i) {
   Endpoint& e = endpoints_[static_cast<size_t>(i)];
+  // Failing "since its last success" counts from its first attempt, not from before the run
+  // had anything to send (images still being encoded).
+  if (e.attempts == 0) e.healthy_at = Clock::now();
   ++e.in_flight;
   ++e.attempts;
 }
@@ -80,16 +86,34 @@ void EndpointPool::succeeded(int i) {
   Endpoint& e = endpoints_[static_cast<size_t>(i)];
   --e.in_flight;
   e.consecutive_failures = 0;
+  e.healthy_at = Clock::now();
 }
 
-void EndpointPool::failed(int i, Clock::time_point now, double cooldown_s) {
+void EndpointPool::failed(int i, Clock::time_point now, double cooldown_s, std::string error) {
   Endpoint& e = endpoints_[static_cast<size_t>(i)];
+  e.last_error = std::move(error);
   --e.in_flight;
   ++e.consecutive_failures;
   ++e.failures;
   const auto until =
       now + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(cooldown_s));
   if (until > e.cooldown_until) e.cooldown_until = until;
+}
+
+std::optional<Clock::time_point> EndpointPool::all_failing_until(double seconds) const {
+  Clock::time_point latest{};
+  for (const auto& e : endpoints_) {
+    if (e.consecutive_failures == 0) return std::nullopt;
+    latest = std::max(latest, e.healthy_at);
+  }
+  return latest + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
+}
+
+std::string EndpointPool::last_errors() const {
+  std::string s;
+  for (const auto& e : endpoints_)
+    s += (s.empty() ? "" : "; ") + e.display + ": " + (e.last_error.empty() ? std::string("no error") : e.last_error);
+  return s;
 }
 
 void EndpointPool::finished_without_verdict(int i) {

@@ -1,9 +1,10 @@
 // Which server an attempt goes to. Several endpoints serve at once; each attempt goes to the one
 // with the fewest requests in flight (ties: list order), with two guards that keep a dead or
 // overloaded endpoint from eating requests:
-//  - cool-down: a retryable failure (transport error, 429/5xx) puts the endpoint out of use for
-//    a backoff delay that grows with its consecutive failures; afterwards it is on probation
-//    (one request in flight) until something succeeds there.
+//  - a circuit breaker per endpoint: a retryable failure (transport error, 429/5xx) opens it -
+//    the endpoint is out of use for a cool-down that grows with its consecutive failures, up to
+//    a cap, so a server that comes back is tried again within the cap; then it is half-open
+//    (one request in flight, a probe) until something succeeds there, which closes it.
 //  - spread: a retry prefers the endpoints that have failed this request least often, and waits
 //    for one of them rather than returning to an endpoint that already failed it.
 #pragma once
@@ -27,6 +28,8 @@ struct Endpoint {
   Clock::time_point cooldown_until{};
   int64_t attempts = 0;  // attempts started here
   int64_t failures = 0;  // retryable failures here
+  Clock::time_point healthy_at{};  // its last success; its first attempt before any
+  std::string last_error;          // of its latest retryable failure
 };
 
 // "{base}/v1/chat/completions"; a base already ending in /v1 gets "/chat/completions".
@@ -46,8 +49,14 @@ class EndpointPool {
 
   void started(int i);
   void succeeded(int i);  // the server answered (even with a non-retryable error)
-  void failed(int i, Clock::time_point now, double cooldown_s);  // a retryable failure
+  void failed(int i, Clock::time_point now, double cooldown_s, std::string error = {});  // a retryable failure
   void finished_without_verdict(int i);  // e.g. an unusable 200: neither healthy nor failing
+
+  // When every endpoint is failing (its latest verdict a retryable failure), the moment all of
+  // them will have been failing for `seconds` since their last success; nullopt otherwise.
+  std::optional<Clock::time_point> all_failing_until(double seconds) const;
+  // "http://a:8000: HTTP 503 ...; http://b:8000: connection refused": each endpoint's last error.
+  std::string last_errors() const;
 
   const std::vector<Endpoint>& endpoints() const { return endpoints_; }
   int consecutive_failures(int i) const {

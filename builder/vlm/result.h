@@ -16,6 +16,7 @@ enum class ResultStatus {
   HttpError,       // a non-2xx status: not retryable, or retries exhausted
   TransportError,  // no HTTP answer (refused, timed out, dropped) after the retries
   BadResponse,     // 2xx but not JSON / no choices[0].message.content, after the retries
+  GaveUp,          // not answered: every endpoint had been failing for give_up_after_s
 };
 
 const char* to_string(ResultStatus status);

@@ -322,7 +322,7 @@ bool ReviewController::commit_edit() {
     for (const auto& c : frame.context->cdqa)
       if (c.template_id == e.status.template_id) item = &c;
     const auto ev = drafts::recheck(e.status.layer, content, *frame.context, item,
-                                    in.templates.find(e.status.template_id), in.prompts, in.rules);
+                                    in.templates.find(e.status.template_id), in.prompts, in.rules, &in.templates);
     if (const auto v = db::current_version(db_.conn(), e.status.item_id); v && v->version_no == version)
       db::replace_checks(db_.conn(), v->version_id, ev.checks, ev.passed() ? "passed" : "failed_checks");
     checked = ev.passed() ? "checks pass" : std::to_string(ev.failures.size()) + " check failures";

@@ -126,6 +126,14 @@ CREATE TABLE IF NOT EXISTS request_cache(
   completion_tokens INTEGER NOT NULL);
 )sql";
 
+// Version 5: each object's own next 3 s, which drafted behaviour answers are held to (NULL until
+// the evidence stage runs again, and for objects not observed 3 s later).
+constexpr const char* kSchemaV6 = R"sql(
+ALTER TABLE objects ADD COLUMN future_speed_mps REAL;
+ALTER TABLE objects ADD COLUMN future_heading_change_deg REAL;
+ALTER TABLE objects ADD COLUMN future_lateral_m REAL;
+)sql";
+
 json to_json_or_null(const std::string& s) { return s.empty() ? json() : json::parse(s); }
 
 // A derived number that is not finite (a speed over a zero time step, a distance from a 1e308
@@ -178,6 +186,7 @@ void WorkDb::migrate() {
   if (v < 3) c.exec(drafts_schema_v3());
   if (v < 4) c.exec(review_schema_v4());
   if (v < 5) migrate_review_v5(c);
+  if (v < 6) c.exec(kSchemaV6);
   c.set_user_version(kSchemaVersion);
   tx.commit();
 }
@@ -300,7 +309,8 @@ void WorkDb::replace_objects(const std::string& sample_id, const std::vector<Obj
               "source, ego_label_token, infra_label_token, ego_match_m, infra_match_m, local_x, local_y, "
               "x_lateral, y_forward, distance_m, bearing_deg, position_bin, speed_mps, yaw_rad, heading, "
               "motion_state, smoothed_speed_mps, yaw_change_deg, track_frames_in_window, window_extent_sec, "
-              "future_distance_m) VALUES(?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)");
+              "future_distance_m, future_speed_mps, future_heading_change_deg, future_lateral_m) "
+              "VALUES(?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)");
   for (const auto& o : objects) {
     require_finite(sample_id, ("object " + std::to_string(o.object_index)).c_str(),
                    {{"ego_match_m", o.ego_match_m}, {"infra_match_m", o.infra_match_m}, {"local_x", o.local_x},
@@ -318,6 +328,7 @@ void WorkDb::replace_objects(const std::string& sample_id, const std::vector<Obj
         .bind(19, o.speed_mps).bind(20, o.yaw_rad).bind(21, relative_heading_name(o.heading))
         .bind(22, motion_state_name(o.motion)).bind(23, o.smoothed_speed_mps).bind(24, o.yaw_change_deg)
         .bind(25, o.track_frames_in_window).bind(26, o.window_extent_sec).bind(27, o.future_distance_m)
+        .bind(28, o.future_speed_mps).bind(29, o.future_heading_change_deg).bind(30, o.future_lateral_m)
         .run();
   }
 }
@@ -328,7 +339,8 @@ std::vector<ObjectRecord> WorkDb::objects(const std::string& sample_id) {
               "infra_label_token, ego_match_m, infra_match_m, local_x, local_y, x_lateral, y_forward, "
               "distance_m, bearing_deg, position_bin, speed_mps, yaw_rad, heading, motion_state, "
               "smoothed_speed_mps, yaw_change_deg, track_frames_in_window, window_extent_sec, "
-              "future_distance_m FROM objects WHERE sample_id = ? ORDER BY object_index");
+              "future_distance_m, future_speed_mps, future_heading_change_deg, future_lateral_m "
+              "FROM objects WHERE sample_id = ? ORDER BY object_index");
   s.bind(1, sample_id);
   std::vector<ObjectRecord> out;
   while (s.step()) {
@@ -362,6 +374,9 @@ std::vector<ObjectRecord> WorkDb::objects(const std::string& sample_id) {
     o.track_frames_in_window = s.integer(23);
     o.window_extent_sec = s.real(24);
     if (!s.is_null(25)) o.future_distance_m = s.real(25);
+    if (!s.is_null(26)) o.future_speed_mps = s.real(26);
+    if (!s.is_null(27)) o.future_heading_change_deg = s.real(27);
+    if (!s.is_null(28)) o.future_lateral_m = s.real(28);
     out.push_back(std::move(o));
   }
   return out;

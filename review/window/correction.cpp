@@ -50,7 +50,7 @@ CorrectionResult save_correction(db::WorkDb& db, const std::string& item_id, con
     for (const auto& c : context->cdqa)
       if (c.template_id == it->template_id) cdqa = &c;
     const auto ev = drafts::recheck(it->layer, content, *context, cdqa, in.templates.find(it->template_id), in.prompts,
-                                    in.rules);
+                                    in.rules, &in.templates);
     const auto v = db::current_version(db.conn(), item_id);
     if (!v || v->version_no != r.version_no)
       throw std::runtime_error("version " + std::to_string(r.version_no) + " was superseded before its checks ran");

@@ -57,12 +57,6 @@ CREATE INDEX IF NOT EXISTS audit_adjudications_by_item ON audit_adjudications(sa
 
 const std::vector<std::string> kLayers = {"L2", "L3", "L4"};
 
-std::string now_utc(Connection& c) {
-  Statement s(c, "SELECT strftime('%Y-%m-%dT%H:%M:%fZ', 'now')");
-  s.step();
-  return s.text(0);
-}
-
 std::string join(const std::vector<std::string>& v, const char* sep) {
   std::string out;
   for (std::size_t i = 0; i < v.size(); ++i) out += (i ? sep : "") + v[i];

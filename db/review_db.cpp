@@ -14,12 +14,6 @@ namespace {
 
 using json = nlohmann::json;
 
-std::string now_utc(Connection& c) {
-  Statement s(c, "SELECT strftime('%Y-%m-%dT%H:%M:%fZ', 'now')");
-  s.step();
-  return s.text(0);
-}
-
 std::string lower(std::string s) {
   for (char& ch : s) ch = static_cast<char>(std::tolower(static_cast<unsigned char>(ch)));
   return s;

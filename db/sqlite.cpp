@@ -175,4 +175,10 @@ void Transaction::commit() {
   done_ = true;
 }
 
+std::string now_utc(Connection& c) {
+  Statement s(c, "SELECT strftime('%Y-%m-%dT%H:%M:%fZ', 'now')");
+  s.step();
+  return s.text(0);
+}
+
 }  // namespace covlm::db

@@ -111,6 +111,10 @@ class ResetGuard {
   Statement& s_;
 };
 
+// SQLite's clock as ISO 8601 UTC with milliseconds ("2026-12-17T21:50:03.123Z"): the one format
+// every stored time uses.
+std::string now_utc(Connection& c);
+
 // BEGIN IMMEDIATE ... COMMIT; rolls back unless commit() was called.
 class Transaction {
  public:

@@ -6,6 +6,7 @@
 #include <cmath>
 #include <initializer_list>
 #include <stdexcept>
+#include <utility>
 
 #include "db/audit_db.h"
 #include "db/drafts_db.h"
@@ -128,11 +129,21 @@ CREATE TABLE IF NOT EXISTS request_cache(
 
 // Version 5: each object's own next 3 s, which drafted behaviour answers are held to (NULL until
 // the evidence stage runs again, and for objects not observed 3 s later).
-constexpr const char* kSchemaV6 = R"sql(
-ALTER TABLE objects ADD COLUMN future_speed_mps REAL;
-ALTER TABLE objects ADD COLUMN future_heading_change_deg REAL;
-ALTER TABLE objects ADD COLUMN future_lateral_m REAL;
-)sql";
+// Each object's own next 3 s and its SPD class beside the public category. Added only where
+// missing: a file whose objects table was created by a newer toolkit's version-1 schema already
+// has them. An older file's objects keep their SPD words until the evidence stage runs again
+// (the export refuses them until then).
+void migrate_objects_v6(Connection& c) {
+  const std::pair<const char*, const char*> columns[] = {{"future_speed_mps", "REAL"},
+                                                         {"future_heading_change_deg", "REAL"},
+                                                         {"future_lateral_m", "REAL"},
+                                                         {"category_raw", "TEXT NOT NULL DEFAULT ''"}};
+  for (const auto& [column, type] : columns) {
+    Statement has(c, "SELECT 1 FROM pragma_table_info('objects') WHERE name = ?");
+    has.bind(1, column);
+    if (!has.step()) c.exec(std::string("ALTER TABLE objects ADD COLUMN ") + column + " " + type);
+  }
+}
 
 json to_json_or_null(const std::string& s) { return s.empty() ? json() : json::parse(s); }
 
@@ -186,7 +197,7 @@ void WorkDb::migrate() {
   if (v < 3) c.exec(drafts_schema_v3());
   if (v < 4) c.exec(review_schema_v4());
   if (v < 5) migrate_review_v5(c);
-  if (v < 6) c.exec(kSchemaV6);
+  if (v < 6) migrate_objects_v6(c);
   c.set_user_version(kSchemaVersion);
   tx.commit();
 }

@@ -62,9 +62,11 @@ TEST(DraftingAnswers, NonStringAnswerOfARuleTemplateIsACheckFailureNotACrash) {
   ASSERT_NO_THROW(r = run_drafts(o));
   db::WorkDb w(dbp);
   const int64_t frames = count(w, "SELECT COUNT(*) FROM frames");
+  // rules-v2: an L3 record whose rule answer does not exist is not an item.
+  const int64_t l3_items = count(w, "SELECT COUNT(*) FROM items WHERE layer = 'L3'");
   EXPECT_EQ(r.passed, frames);  // the L2 descriptions
-  EXPECT_EQ(r.kept_with_failures, frames * 16);
-  EXPECT_EQ(r.reasks, frames * 16);
+  EXPECT_EQ(r.kept_with_failures, l3_items);
+  EXPECT_EQ(r.reasks, l3_items);
   for (const auto& v : db::current_versions(w.conn(), "L3")) {
     EXPECT_EQ(v.draft_status, "failed_checks") << v.item_id;
     EXPECT_EQ(v.attempts, 2);
@@ -76,17 +78,17 @@ TEST(DraftingAnswers, NonStringAnswerOfARuleTemplateIsACheckFailureNotACrash) {
   // The retry prompt said what was wrong.
   int told = 0;
   for (const auto& s : server.seen()) told += s.text.find("schema: field 'answer' is ") != std::string::npos;
-  EXPECT_EQ(told, frames * 16);
+  EXPECT_EQ(told, l3_items);
   // The checks stage reads the stored drafts and agrees, word for word.
   CheckStageReport c;
   ASSERT_NO_THROW(c = run_check_stage(o));
   EXPECT_EQ(c.changed, 0);
-  EXPECT_EQ(c.versions, frames * 17);
+  EXPECT_EQ(c.versions, frames + l3_items);
   // A rerun against a good server has nothing left to do and duplicates nothing.
   server.set_script({});
   const DraftReport again = run_drafts(o);
   EXPECT_EQ(again.drafted, 0);
-  EXPECT_EQ(count(w, "SELECT COUNT(*) FROM item_versions"), frames * 17);
+  EXPECT_EQ(count(w, "SELECT COUNT(*) FROM item_versions"), frames + l3_items);
 }
 
 TEST(DraftingAnswers, EveryFieldOfTheWrongTypeIsStoredAsAFailureAndNoLaterStageStops) {
@@ -165,18 +167,20 @@ TEST(DraftingAnswers, BananaModelPassesNoL3Item) {
   const DraftReport r = run_drafts(o);
   db::WorkDb w(dbp);
   const int64_t frames = count(w, "SELECT COUNT(*) FROM frames");
+  // rules-v2: an L3 record whose rule answer does not exist is not an item.
+  const int64_t l3_items = count(w, "SELECT COUNT(*) FROM items WHERE layer = 'L3'");
   EXPECT_EQ(r.passed, frames);  // the L2 descriptions only
   EXPECT_EQ(count(w, "SELECT COUNT(*) FROM item_versions v JOIN items i USING(item_id) WHERE i.layer = 'L3' AND "
                      "v.draft_status = 'passed'"),
             0);
-  EXPECT_EQ(r.reasks, frames * 16);
+  EXPECT_EQ(r.reasks, l3_items);
   const auto st = db::rule_layer_stats(w);
-  EXPECT_EQ(st["drafts"]["checks"]["answer_form"]["L3"]["checked"], frames * 16);
+  EXPECT_EQ(st["drafts"]["checks"]["answer_form"]["L3"]["checked"], l3_items);
   EXPECT_EQ(st["drafts"]["checks"]["answer_form"]["L3"]["passed"], 0);
   EXPECT_EQ(run_check_stage(o).changed, 0);
   server.set_script({});
   EXPECT_EQ(run_drafts(o).drafted, 0);
-  EXPECT_EQ(count(w, "SELECT COUNT(*) FROM item_versions"), frames * 17);
+  EXPECT_EQ(count(w, "SELECT COUNT(*) FROM item_versions"), frames + l3_items);
 }
 
 // Offline drafts pass answer_form and record_consistency; a wrong answer of every form fails.

@@ -34,7 +34,10 @@ synth::SynthOptions tree_options() {
   o.seed = 16;
   o.sequences = 2;
   o.frames = 50;
-  o.images = synth::ImageMode::None;
+  // The release draws its annotated views from the key frames' images.
+  o.images = synth::ImageMode::KeyFrames;
+  o.width = 640;
+  o.height = 360;
   o.actors_min = 6;
   o.actors_max = 10;
   return o;

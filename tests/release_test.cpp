@@ -237,7 +237,11 @@ TEST(Release, WithEveryItemPendingOnlyTheRuleComputedFilesAreWritten) {
   }
   const json l3 = read_json(p.out / "l3_vlm_qa_v1" / (sid + ".json"));  // held: a temporary's member would dangle
   EXPECT_EQ(l3["records"].size(), 16u);
-  for (const auto& rec : l3["records"]) EXPECT_EQ(rec["review_status"], "pending");
+  for (const auto& rec : l3["records"]) {
+    // A record whose rule answer does not exist is never drafted nor reviewed.
+    if (rec.value("draft_status", "") == "not_drafted") EXPECT_TRUE(rec["answer"].is_null());
+    else EXPECT_EQ(rec["review_status"], "pending");
+  }
 }
 
 TEST(Release, AReviewersRejectRemovesExactlyThatRecord) {

@@ -35,7 +35,10 @@ synth::SynthOptions tree_options() {
   o.seed = 5;
   o.sequences = 2;
   o.frames = 40;
-  o.images = synth::ImageMode::None;
+  // The release draws its annotated views from the key frames' images.
+  o.images = synth::ImageMode::KeyFrames;
+  o.width = 640;
+  o.height = 360;
   return o;
 }
 

@@ -352,7 +352,7 @@ int main(int argc, char** argv) {
   const auto ego = cache.get_file(frames[0], pixel_budget);
   const auto road = cache.get_file(frames[1], pixel_budget);
   const std::string body =
-      vlm::build_chat_body({kModel, 0.0, 0, 1024}, draft_request(0, ego, road));
+      vlm::build_chat_body({kModel, 0.0, 0, 1024, ""}, draft_request(0, ego, road));
   std::printf(
       "vlm  request  body_bytes=%zu  pixel_budget=%jd  images=2x%dx%d  jpeg_bytes=%zu+%zu  "
       "text_bytes=%zu\n",

@@ -3,6 +3,7 @@
 #include "builder/layers/cdqa.h"
 #include "builder/paths.h"
 #include "builder/rules.h"
+#include "tests/cdqa_records.h"
 
 namespace covlm {
 namespace {
@@ -22,33 +23,9 @@ const TemplateSet& templates() {
   return t;
 }
 
-ObjectRecord obj(int index, SourceView src, double x_lat, double y_fwd, MotionState m,
-                 std::optional<double> future = std::nullopt) {
-  ObjectRecord o;
-  o.object_index = index;
-  o.source = src;
-  o.x_lateral = x_lat;
-  o.y_forward = y_fwd;
-  o.distance_m = std::hypot(x_lat, y_fwd);
-  o.motion = m;
-  o.category = "car";
-  o.future_distance_m = future;
-  return o;
-}
-
-const CdqaItem& item(const FrameCdqa& f, const std::string& id) {
-  for (const auto& i : f.items)
-    if (i.template_id == id) return i;
-  throw std::runtime_error("no item " + id);
-}
-
-FrameRecord frame() {
-  FrameRecord f;
-  f.sample_id = "val_000123";
-  f.ego_image = "vehicle-side/image/000123.jpg";
-  f.infra_image = "infrastructure-side/image/000045.jpg";
-  return f;
-}
+using testing::cdqa_frame;
+using testing::cdqa_item;
+using testing::cdqa_object;
 
 PlanningTarget straight_plan(double v) {
   PlanningTarget p;
@@ -74,11 +51,11 @@ TEST(Templates, CatalogHasThePapersShape) {
 
 TEST(Cdqa, CatalogOrdersByDistanceAndNumbersReleasedIds) {
   std::vector<ObjectRecord> objs = {
-      obj(0, SourceView::InfraOnly, 0, 30, MotionState::GoingStraight),
-      obj(1, SourceView::Both, 2, 10, MotionState::GoingStraight),
-      obj(2, SourceView::Unmatched, 0, 5, MotionState::GoingStraight),   // not in the catalog
-      obj(3, SourceView::EgoOnly, 0, 20, MotionState::Parked),
-      obj(4, SourceView::InfraOnly, 0, 200, MotionState::GoingStraight),  // beyond 150 m
+      cdqa_object(0, SourceView::InfraOnly, 0, 30, MotionState::GoingStraight),
+      cdqa_object(1, SourceView::Both, 2, 10, MotionState::GoingStraight),
+      cdqa_object(2, SourceView::Unmatched, 0, 5, MotionState::GoingStraight),   // not in the catalog
+      cdqa_object(3, SourceView::EgoOnly, 0, 20, MotionState::Parked),
+      cdqa_object(4, SourceView::InfraOnly, 0, 200, MotionState::GoingStraight),  // beyond 150 m
   };
   const auto cat = build_catalog(objs, rules().cdqa);
   ASSERT_EQ(cat.size(), 3u);
@@ -91,26 +68,26 @@ TEST(Cdqa, CatalogOrdersByDistanceAndNumbersReleasedIds) {
 
 TEST(Cdqa, RuleAnswersForAFrame) {
   std::vector<ObjectRecord> objs = {
-      obj(0, SourceView::EgoOnly, 0, 12, MotionState::Parked),                    // O1 parked: not queried
-      obj(1, SourceView::Both, 1, 20, MotionState::GoingStraight, 10.0),          // O2 = O_a, closer
-      obj(2, SourceView::InfraOnly, 1.5, 25, MotionState::MovingSlowly, 25.5),    // O3 = O_b, same
-      obj(3, SourceView::InfraOnly, -30, 40, MotionState::GoingStraight),         // O4
+      cdqa_object(0, SourceView::EgoOnly, 0, 12, MotionState::Parked),                    // O1 parked: not queried
+      cdqa_object(1, SourceView::Both, 1, 20, MotionState::GoingStraight, 10.0),          // O2 = O_a, closer
+      cdqa_object(2, SourceView::InfraOnly, 1.5, 25, MotionState::MovingSlowly, 25.5),    // O3 = O_b, same
+      cdqa_object(3, SourceView::InfraOnly, -30, 40, MotionState::GoingStraight),         // O4
   };
-  const auto f = build_frame_cdqa(frame(), objs, straight_plan(8), templates(), rules_v1());
+  const auto f = build_frame_cdqa(cdqa_frame(), objs, straight_plan(8), templates(), rules_v1());
   ASSERT_EQ(f.items.size(), 16u);
-  EXPECT_EQ(item(f, "relative_distance_1").rule_answer, "Closer");
-  EXPECT_EQ(item(f, "relative_distance_1").question_neutral,
+  EXPECT_EQ(cdqa_item(f, "relative_distance_1").rule_answer, "Closer");
+  EXPECT_EQ(cdqa_item(f, "relative_distance_1").question_neutral,
             "Will [O2] be closer, farther, or at roughly the same distance after three seconds?");
-  EXPECT_EQ(item(f, "relative_distance_1").question_released.find("[E2]") != std::string::npos, true);
-  EXPECT_EQ(item(f, "relative_distance_2").rule_answer, "Roughly the same");
-  EXPECT_TRUE(item(f, "relative_distance_2").eligible);
-  EXPECT_EQ(item(f, "roadside_only_identities").rule_answer, nlohmann::json({"O3", "O4"}));
-  EXPECT_EQ(item(f, "nearest_roadside_distance").rule_answer, format_distance(objs[2].distance_m));
-  EXPECT_EQ(item(f, "maneuver_choice").rule_answer, "Maintain current speed");
-  EXPECT_EQ(item(f, "scene_evidence_tier").rule_answer, "High");
-  EXPECT_EQ(item(f, "decision_change").rule_answer, "Yes");  // O3 is 1.5 m off the straight path
-  EXPECT_EQ(item(f, "critical_roadside_object").rule_answer["token"], "O3");
-  EXPECT_TRUE(item(f, "object_behavior_1").rule_answer.is_null());
+  EXPECT_EQ(cdqa_item(f, "relative_distance_1").question_released.find("[E2]") != std::string::npos, true);
+  EXPECT_EQ(cdqa_item(f, "relative_distance_2").rule_answer, "Roughly the same");
+  EXPECT_TRUE(cdqa_item(f, "relative_distance_2").eligible);
+  EXPECT_EQ(cdqa_item(f, "roadside_only_identities").rule_answer, nlohmann::json({"O3", "O4"}));
+  EXPECT_EQ(cdqa_item(f, "nearest_roadside_distance").rule_answer, format_distance(objs[2].distance_m));
+  EXPECT_EQ(cdqa_item(f, "maneuver_choice").rule_answer, "Maintain current speed");
+  EXPECT_EQ(cdqa_item(f, "scene_evidence_tier").rule_answer, "High");
+  EXPECT_EQ(cdqa_item(f, "decision_change").rule_answer, "Yes");  // O3 is 1.5 m off the straight path
+  EXPECT_EQ(cdqa_item(f, "critical_roadside_object").rule_answer["token"], "O3");
+  EXPECT_TRUE(cdqa_item(f, "object_behavior_1").rule_answer.is_null());
   ASSERT_EQ(f.bundles.size(), 4u);
   EXPECT_EQ(f.bundles[0]["roadside_image"]["kind"], "paired");
   EXPECT_EQ(f.bundles[1]["roadside_image"]["kind"], "none");
@@ -120,23 +97,23 @@ TEST(Cdqa, RuleAnswersForAFrame) {
 }
 
 TEST(Cdqa, FrameWithoutRoadsideOnlyObjects) {
-  std::vector<ObjectRecord> objs = {obj(0, SourceView::Both, 0, 12, MotionState::GoingStraight)};
-  const auto f = build_frame_cdqa(frame(), objs, PlanningTarget{}, templates(), rules_v1());
-  EXPECT_EQ(item(f, "roadside_only_identities").rule_answer, nlohmann::json::array());
-  EXPECT_EQ(item(f, "nearest_roadside_distance").rule_answer, "N/A");
-  EXPECT_EQ(item(f, "scene_evidence_tier").rule_answer, "Low");
-  EXPECT_EQ(item(f, "decision_change").rule_answer, "No");
-  const auto& rd2 = item(f, "relative_distance_2");
+  std::vector<ObjectRecord> objs = {cdqa_object(0, SourceView::Both, 0, 12, MotionState::GoingStraight)};
+  const auto f = build_frame_cdqa(cdqa_frame(), objs, PlanningTarget{}, templates(), rules_v1());
+  EXPECT_EQ(cdqa_item(f, "roadside_only_identities").rule_answer, nlohmann::json::array());
+  EXPECT_EQ(cdqa_item(f, "nearest_roadside_distance").rule_answer, "N/A");
+  EXPECT_EQ(cdqa_item(f, "scene_evidence_tier").rule_answer, "Low");
+  EXPECT_EQ(cdqa_item(f, "decision_change").rule_answer, "No");
+  const auto& rd2 = cdqa_item(f, "relative_distance_2");
   EXPECT_FALSE(rd2.eligible);
   EXPECT_NE(rd2.exclusion_reason.find("ungrounded"), std::string::npos);
   EXPECT_EQ(rd2.question_neutral.find("[none]") != std::string::npos, true);
   // No future observation of O_a: excluded with the reason; no horizon: maneuver excluded.
-  const auto& rd1 = item(f, "relative_distance_1");
+  const auto& rd1 = cdqa_item(f, "relative_distance_1");
   EXPECT_FALSE(rd1.eligible);
   EXPECT_EQ(rd1.rule_answer, "Unable to determine");
   EXPECT_NE(rd1.exclusion_reason.find("future"), std::string::npos);
-  EXPECT_FALSE(item(f, "maneuver_choice").eligible);
-  EXPECT_TRUE(item(f, "roadside_only_identities").eligible);
+  EXPECT_FALSE(cdqa_item(f, "maneuver_choice").eligible);
+  EXPECT_TRUE(cdqa_item(f, "roadside_only_identities").eligible);
 }
 
 TEST(Cdqa, RelativeDistanceMargin) {

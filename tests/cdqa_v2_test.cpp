@@ -11,6 +11,7 @@
 #include "builder/paths.h"
 #include "builder/rules.h"
 #include "builder/util/sha256.h"
+#include "tests/cdqa_records.h"
 #include "tests/fixtures.h"
 
 namespace covlm {
@@ -28,37 +29,12 @@ const TemplateSet& templates() {
   return t;
 }
 
-ObjectRecord obj(int index, SourceView src, double x_lat, double y_fwd, MotionState m,
-                 std::optional<double> future = std::nullopt, std::string token = "") {
-  ObjectRecord o;
-  o.object_index = index;
-  o.coop_token = token.empty() ? "coop-" + std::to_string(index) : token;
-  o.source = src;
-  o.x_lateral = x_lat;
-  o.y_forward = y_fwd;
-  o.distance_m = std::hypot(x_lat, y_fwd);
-  o.motion = m;
-  o.category = "car";
-  o.future_distance_m = future;
-  return o;
-}
-
-const CdqaItem& item(const FrameCdqa& f, const std::string& id) {
-  for (const auto& i : f.items)
-    if (i.template_id == id) return i;
-  throw std::runtime_error("no item " + id);
-}
-
-FrameRecord frame() {
-  FrameRecord f;
-  f.sample_id = "val_000123";
-  f.ego_image = "vehicle-side/image/000123.jpg";
-  f.infra_image = "infrastructure-side/image/000045.jpg";
-  return f;
-}
+using testing::cdqa_frame;
+using testing::cdqa_item;
+using testing::cdqa_object;
 
 uint64_t rank(const std::string& token) {
-  return std::stoull(sha256_hex(frame().sample_id + ":" + token).substr(0, 16), nullptr, 16);
+  return std::stoull(sha256_hex(cdqa_frame().sample_id + ":" + token).substr(0, 16), nullptr, 16);
 }
 
 // Every text of a frame's CDQA: questions, bundles.
@@ -109,100 +85,100 @@ TEST(CdqaV2, RoadsideSlotIsTheHashPickAndNeverTheNearest) {
   ASSERT_LT(rank(t_near), rank(t_mid));
   ASSERT_LT(rank(t_near), rank(t_far));
   std::vector<ObjectRecord> objs = {
-      obj(0, SourceView::Both, 0, 10, MotionState::GoingStraight, 8.0),
-      obj(1, SourceView::InfraOnly, 2, 20, MotionState::GoingStraight, 15.0, t_near),  // O2: nearest
-      obj(2, SourceView::InfraOnly, -3, 35, MotionState::MovingSlowly, 36.0, t_mid),   // O3
-      obj(3, SourceView::InfraOnly, 5, 50, MotionState::Turning, 40.0, t_far),          // O4
+      cdqa_object(0, SourceView::Both, 0, 10, MotionState::GoingStraight, 8.0),
+      cdqa_object(1, SourceView::InfraOnly, 2, 20, MotionState::GoingStraight, 15.0, t_near),  // O2: nearest
+      cdqa_object(2, SourceView::InfraOnly, -3, 35, MotionState::MovingSlowly, 36.0, t_mid),   // O3
+      cdqa_object(3, SourceView::InfraOnly, 5, 50, MotionState::Turning, 40.0, t_far),          // O4
   };
-  const auto f = build_frame_cdqa(frame(), objs, PlanningTarget{}, templates(), rules());
+  const auto f = build_frame_cdqa(cdqa_frame(), objs, PlanningTarget{}, templates(), rules());
   const std::string expected = rank(t_mid) < rank(t_far) ? "O3" : "O4";
-  const auto& rd2 = item(f, "relative_distance_2");
+  const auto& rd2 = cdqa_item(f, "relative_distance_2");
   ASSERT_EQ(rd2.slot_tokens.size(), 1u);
   EXPECT_EQ(rd2.slot_tokens[0], expected);
   EXPECT_NE(rd2.slot_tokens[0], "O2");
   EXPECT_TRUE(rd2.eligible) << rd2.exclusion_reason;
   // The nearest-distance answer is not printed by the question any more.
-  EXPECT_EQ(item(f, "nearest_roadside_distance").rule_answer, format_distance(objs[1].distance_m));
+  EXPECT_EQ(cdqa_item(f, "nearest_roadside_distance").rule_answer, format_distance(objs[1].distance_m));
   EXPECT_EQ(f.bundles[0]["tasks"][1]["question"], "Will [" + expected + "] be closer/farther in 3s?");
   for (const char* id : {"risk_with_roadside", "risk_without_roadside", "counterfactual_priority", "object_behavior_2"})
-    EXPECT_EQ(item(f, id).slot_tokens.at(0), expected) << id;
+    EXPECT_EQ(cdqa_item(f, id).slot_tokens.at(0), expected) << id;
   // v1 asked about the nearest.
   const Rules v1 = load_rules(templates_dir() / "rules-v1.json");
-  const auto f1 = build_frame_cdqa(frame(), objs, PlanningTarget{}, templates(), v1);
-  EXPECT_EQ(item(f1, "relative_distance_2").slot_tokens.at(0), "O2");
+  const auto f1 = build_frame_cdqa(cdqa_frame(), objs, PlanningTarget{}, templates(), v1);
+  EXPECT_EQ(cdqa_item(f1, "relative_distance_2").slot_tokens.at(0), "O2");
 }
 
 TEST(CdqaV2, ASingleCandidateIsAskedAbout) {
   std::vector<ObjectRecord> objs = {
-      obj(0, SourceView::InfraOnly, 0, 8, MotionState::Parked),                   // nearest, parked
-      obj(1, SourceView::InfraOnly, 1, 30, MotionState::GoingStraight, 25.0),  // the only candidate
+      cdqa_object(0, SourceView::InfraOnly, 0, 8, MotionState::Parked),                   // nearest, parked
+      cdqa_object(1, SourceView::InfraOnly, 1, 30, MotionState::GoingStraight, 25.0),  // the only candidate
   };
-  const auto f = build_frame_cdqa(frame(), objs, PlanningTarget{}, templates(), rules());
-  EXPECT_EQ(item(f, "relative_distance_2").slot_tokens.at(0), "O2");
-  EXPECT_EQ(item(f, "relative_distance_2").rule_answer, "Closer");
+  const auto f = build_frame_cdqa(cdqa_frame(), objs, PlanningTarget{}, templates(), rules());
+  EXPECT_EQ(cdqa_item(f, "relative_distance_2").slot_tokens.at(0), "O2");
+  EXPECT_EQ(cdqa_item(f, "relative_distance_2").rule_answer, "Closer");
 }
 
 TEST(CdqaV2, FallbacksNeverPrintNone) {
   const PlanningTarget none{};
   // No roadside-only object; only a parked ego-view object; an empty catalog.
   const std::vector<std::vector<ObjectRecord>> frames = {
-      {obj(0, SourceView::Both, 0, 12, MotionState::GoingStraight, 11.0)},
-      {obj(0, SourceView::EgoOnly, 0, 12, MotionState::Parked, 12.0),
-       obj(1, SourceView::InfraOnly, 0, 120, MotionState::Parked, 120.0)},
+      {cdqa_object(0, SourceView::Both, 0, 12, MotionState::GoingStraight, 11.0)},
+      {cdqa_object(0, SourceView::EgoOnly, 0, 12, MotionState::Parked, 12.0),
+       cdqa_object(1, SourceView::InfraOnly, 0, 120, MotionState::Parked, 120.0)},
       {},
   };
   for (size_t i = 0; i < frames.size(); ++i) {
-    const auto f = build_frame_cdqa(frame(), frames[i], none, templates(), rules());
+    const auto f = build_frame_cdqa(cdqa_frame(), frames[i], none, templates(), rules());
     const std::string text = all_text(f);
     EXPECT_EQ(text.find("[none]"), std::string::npos) << "frame " << i << ":\n" << text;
-    const auto& rd2 = item(f, "relative_distance_2");
+    const auto& rd2 = cdqa_item(f, "relative_distance_2");
     EXPECT_FALSE(rd2.eligible);
     EXPECT_EQ(rd2.exclusion_reason.rfind("ungrounded: ", 0), 0u) << rd2.exclusion_reason;
   }
-  const auto one = build_frame_cdqa(frame(), frames[0], none, templates(), rules());
+  const auto one = build_frame_cdqa(cdqa_frame(), frames[0], none, templates(), rules());
   // The only object stands in for O_r (ineligible), and its relative distance is still computed.
-  EXPECT_EQ(item(one, "relative_distance_2").slot_tokens.at(0), "O1");
-  EXPECT_EQ(item(one, "relative_distance_2").rule_answer, "Roughly the same");
-  EXPECT_TRUE(item(one, "relative_distance_1").eligible);
-  const auto parked = build_frame_cdqa(frame(), frames[1], none, templates(), rules());
-  EXPECT_FALSE(item(parked, "relative_distance_1").eligible);  // O_a fell back to a parked object
-  EXPECT_EQ(item(parked, "relative_distance_2").slot_tokens.at(0), "O2");
-  const auto empty = build_frame_cdqa(frame(), frames[2], none, templates(), rules());
-  EXPECT_EQ(item(empty, "relative_distance_1").question_neutral,
+  EXPECT_EQ(cdqa_item(one, "relative_distance_2").slot_tokens.at(0), "O1");
+  EXPECT_EQ(cdqa_item(one, "relative_distance_2").rule_answer, "Roughly the same");
+  EXPECT_TRUE(cdqa_item(one, "relative_distance_1").eligible);
+  const auto parked = build_frame_cdqa(cdqa_frame(), frames[1], none, templates(), rules());
+  EXPECT_FALSE(cdqa_item(parked, "relative_distance_1").eligible);  // O_a fell back to a parked object
+  EXPECT_EQ(cdqa_item(parked, "relative_distance_2").slot_tokens.at(0), "O2");
+  const auto empty = build_frame_cdqa(cdqa_frame(), frames[2], none, templates(), rules());
+  EXPECT_EQ(cdqa_item(empty, "relative_distance_1").question_neutral,
             "Will (no object in this frame) be closer, farther, or at roughly the same distance after three seconds?");
   EXPECT_EQ(empty.bundles[0]["tasks"][0]["question"], "Will (no object in this frame) be closer/farther in 3s?");
-  EXPECT_EQ(item(empty, "relative_distance_1").exclusion_reason, "ungrounded: the catalog is empty");
+  EXPECT_EQ(cdqa_item(empty, "relative_distance_1").exclusion_reason, "ungrounded: the catalog is empty");
 }
 
 TEST(CdqaV2, AnswersThatDoNotExistAreJsonNullAndNotDrafted) {
-  std::vector<ObjectRecord> objs = {obj(0, SourceView::Both, 0, 12, MotionState::GoingStraight)};  // no future
-  const auto f = build_frame_cdqa(frame(), objs, PlanningTarget{}, templates(), rules());
+  std::vector<ObjectRecord> objs = {cdqa_object(0, SourceView::Both, 0, 12, MotionState::GoingStraight)};  // no future
+  const auto f = build_frame_cdqa(cdqa_frame(), objs, PlanningTarget{}, templates(), rules());
   for (const char* id : {"maneuver_choice", "relative_distance_1"}) {
-    const auto& i = item(f, id);
+    const auto& i = cdqa_item(f, id);
     EXPECT_TRUE(i.rule_answer.is_null()) << id << ": " << i.rule_answer.dump();
     EXPECT_FALSE(i.eligible) << id;
     EXPECT_FALSE(i.exclusion_reason.empty()) << id;
     EXPECT_TRUE(is_not_drafted(i)) << id;
   }
-  EXPECT_FALSE(is_not_drafted(item(f, "object_behavior_1")));  // drafted: null until drafted
-  EXPECT_FALSE(is_not_drafted(item(f, "nearest_roadside_distance")));
+  EXPECT_FALSE(is_not_drafted(cdqa_item(f, "object_behavior_1")));  // drafted: null until drafted
+  EXPECT_FALSE(is_not_drafted(cdqa_item(f, "nearest_roadside_distance")));
   for (const auto& i : f.items) EXPECT_NE(i.rule_answer, json("null")) << i.template_id;
 }
 
 TEST(CdqaV2, EvidenceTierCountsOnlyMovingObjects) {
   // Stopped at a signal within 30 m: not parked (v1: High) and not moving (v2: Low).
-  std::vector<ObjectRecord> objs = {obj(0, SourceView::InfraOnly, 0, 20, MotionState::StoppedAtSignal)};
-  const auto f = build_frame_cdqa(frame(), objs, PlanningTarget{}, templates(), rules());
-  EXPECT_EQ(item(f, "scene_evidence_tier").rule_answer, "Low");
-  const auto f1 = build_frame_cdqa(frame(), objs, PlanningTarget{}, templates(), load_rules(templates_dir() / "rules-v1.json"));
-  EXPECT_EQ(item(f1, "scene_evidence_tier").rule_answer, "High");
+  std::vector<ObjectRecord> objs = {cdqa_object(0, SourceView::InfraOnly, 0, 20, MotionState::StoppedAtSignal)};
+  const auto f = build_frame_cdqa(cdqa_frame(), objs, PlanningTarget{}, templates(), rules());
+  EXPECT_EQ(cdqa_item(f, "scene_evidence_tier").rule_answer, "Low");
+  const auto f1 = build_frame_cdqa(cdqa_frame(), objs, PlanningTarget{}, templates(), load_rules(templates_dir() / "rules-v1.json"));
+  EXPECT_EQ(cdqa_item(f1, "scene_evidence_tier").rule_answer, "High");
   objs[0].motion = MotionState::Turning;
-  EXPECT_EQ(item(build_frame_cdqa(frame(), objs, PlanningTarget{}, templates(), rules()), "scene_evidence_tier").rule_answer,
+  EXPECT_EQ(cdqa_item(build_frame_cdqa(cdqa_frame(), objs, PlanningTarget{}, templates(), rules()), "scene_evidence_tier").rule_answer,
             "High");
 }
 
 TEST(CdqaV2, EgoOnlyPromptSaysNoRoadsideImage) {
-  const auto f = build_frame_cdqa(frame(), {}, PlanningTarget{}, templates(), rules());
+  const auto f = build_frame_cdqa(cdqa_frame(), {}, PlanningTarget{}, templates(), rules());
   ASSERT_EQ(f.bundles.size(), 4u);
   EXPECT_NE(f.bundles[1]["image_note"].get<std::string>().find("No roadside image is given"), std::string::npos);
   // blank and shuffled read as valid does: the text never names the control.

@@ -91,6 +91,17 @@ fs::path drafted_work_db(const std::string& key, const synth::SynthOptions& opti
   return out;
 }
 
+synth::SynthOptions release_tree_options() {
+  synth::SynthOptions o;
+  o.seed = 2;
+  o.sequences = 3;
+  o.frames = 80;
+  o.width = 320;
+  o.height = 192;
+  o.images = synth::ImageMode::KeyFrames;
+  return o;
+}
+
 std::string run_covlm(const std::string& args, int* exit_code, const std::string& prefix) {
   const std::string cmd = prefix + "'" + COVLM_BINARY + "' " + args + " 2>&1";
   std::string out;

@@ -20,6 +20,11 @@ std::filesystem::path generated_tree(const std::string& key, const synth::SynthO
 std::filesystem::path drafted_work_db(const std::string& key, const synth::SynthOptions& options,
                                       const std::string& copy_name);
 
+// The release tests' tree: three sequences, two train (0000, 0001) and one val (0003), so train
+// can have shuffled controls and val cannot; 80 frames, since shorter sequences end before the
+// ego nears the intersection; small key-frame images for the annotated views.
+synth::SynthOptions release_tree_options();
+
 // Runs the covlm binary with `args` (already quoted as the shell needs), stdout and stderr
 // together; `prefix` goes before the binary (e.g. a command that drops privileges).
 std::string run_covlm(const std::string& args, int* exit_code, const std::string& prefix = "");

@@ -32,19 +32,8 @@ using exports::ReleaseReport;
 using exports::write_release;
 using nlohmann::json;
 
-// Three sequences: two train (0000, 0001), one val (0003): train can have shuffled controls,
-// val cannot, so both paths run on the same data. 80 frames: shorter sequences end before the
-// ego nears the intersection, and no CP example has a roadside-only critical object.
-synth::SynthOptions tree_options() {
-  synth::SynthOptions o;
-  o.seed = 2;
-  o.sequences = 3;
-  o.frames = 80;
-  o.width = 320;
-  o.height = 192;
-  o.images = synth::ImageMode::KeyFrames;
-  return o;
-}
+// The shared release tree (tests/fixtures.h): no CP example has a roadside-only critical object.
+synth::SynthOptions tree_options() { return testing::release_tree_options(); }
 
 fs::path spd_root() { return testing::generated_tree("release", tree_options()) / "V2X-Seq-SPD"; }
 

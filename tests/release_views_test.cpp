@@ -24,16 +24,7 @@ namespace fs = std::filesystem;
 using nlohmann::json;
 
 // The release tests' tree (same key and options: generated once per process).
-synth::SynthOptions tree_options() {
-  synth::SynthOptions o;
-  o.seed = 2;
-  o.sequences = 3;
-  o.frames = 80;
-  o.width = 320;
-  o.height = 192;
-  o.images = synth::ImageMode::KeyFrames;
-  return o;
-}
+synth::SynthOptions tree_options() { return testing::release_tree_options(); }
 
 fs::path spd_root() { return testing::generated_tree("release", tree_options()) / "V2X-Seq-SPD"; }
 

@@ -4,6 +4,7 @@
 #include <sstream>
 
 #include "builder/build.h"
+#include "builder/layers/layer.h"
 #include "cli/commands.h"
 #include "cli/options.h"
 #include "db/work_db.h"
@@ -85,7 +86,13 @@ int RunBuild(int argc, char** argv) {
   g->add_option("--limit", o.drafts.limit, "draft at most this many items in this run")->check(Finite(0, 1e12));
   CLI11_PARSE(app, argc, argv);
 
-  o.drafts.layers = split_list(layers);
+  o.drafts.layers.clear();
+  for (const auto& name : split_list(layers)) {
+    const auto l = parse_layer(name);
+    if (!l || !is_drafted_layer(name))
+      throw CLI::ValidationError("--layers", "'" + name + "' is not a drafted layer (expected a list of L2, L3, L4)");
+    o.drafts.layers.push_back(*l);
+  }
   o.drafts.preflight = !skip_preflight;
   if (!stages.empty()) o.stages = split_list(stages);
   else if (drafter->count()) o.stages = {"keyframes", "evidence", "planning", "cdqa", "drafts", "checks"};

@@ -6,6 +6,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "builder/layers/layer.h"
 #include "builder/layers/templates.h"
 #include "builder/paths.h"
 #include "review/audit/audit_sample.h"
@@ -55,7 +56,6 @@ CREATE TABLE IF NOT EXISTS audit_adjudications(
 CREATE INDEX IF NOT EXISTS audit_adjudications_by_item ON audit_adjudications(sample_id, item_id, adjudication_id);
 )sql";
 
-const std::vector<std::string> kLayers = {"L2", "L3", "L4"};
 
 std::string join(const std::vector<std::string>& v, const char* sep) {
   std::string out;
@@ -70,7 +70,7 @@ std::uint64_t parse_seed(const std::string& s) { return std::stoull(s); }
 std::vector<std::string> normalized_layers(std::vector<std::string> layers) {
   if (layers.empty()) throw AuditError("audit sample: no layers given (expected some of L2, L3, L4)");
   for (const auto& l : layers)
-    if (std::find(kLayers.begin(), kLayers.end(), l) == kLayers.end())
+    if (!is_drafted_layer(l))
       throw AuditError("audit sample: unknown layer '" + l + "' (expected L2, L3 or L4)");
   // The pool does not depend on the order the layers were named in, so neither may the sample.
   std::sort(layers.begin(), layers.end());

@@ -1,5 +1,9 @@
 #include "db/drafts_db.h"
 
+#include <stdexcept>
+
+#include "builder/layers/layer.h"
+
 #include <nlohmann/json.hpp>
 
 namespace covlm::db {
@@ -50,7 +54,9 @@ CREATE TABLE IF NOT EXISTS draft_attempts(
 }
 
 std::string item_id_for(const std::string& sample_id, const std::string& layer, const std::string& template_id) {
-  return template_id.empty() ? sample_id + "." + layer : sample_id + "." + layer + "." + template_id;
+  const auto l = parse_layer(layer);
+  if (!l) throw std::invalid_argument("item id for '" + sample_id + "': unknown layer '" + layer + "' (expected L2, L3 or L4)");
+  return format_item_id(sample_id, *l, template_id);
 }
 
 void upsert_items(Connection& c, const std::vector<Item>& items) {

@@ -6,6 +6,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "builder/layers/layer.h"
 #include "builder/util/sha256.h"
 #include "db/audit_db.h"
 
@@ -133,6 +134,8 @@ struct ValidationContext {
 
 // Checks one decision and resolves its defaults; writes nothing. Throws ReviewError.
 Decision validate(Connection& c, const DecisionInput& in, ValidationContext& vc) {
+  std::string why;
+  if (!parse_item_id(in.item_id, &why)) throw ReviewError(why);
   if (!item_exists(c, in.item_id)) throw ReviewError("unknown item '" + in.item_id + "'");
   if (!valid_reviewer_name(in.reviewer)) throw ReviewError(name_rule(in.reviewer));
   if (!std::binary_search(vc.reviewers.begin(), vc.reviewers.end(), in.reviewer)) {

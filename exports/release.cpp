@@ -16,6 +16,7 @@
 #include "builder/frame/frame_context.h"
 #include "builder/drafts/evaluate.h"
 #include "builder/layers/categories.h"
+#include "builder/layers/layer.h"
 #include "builder/layers/templates.h"
 #include "builder/paths.h"
 #include "builder/rules.h"
@@ -43,7 +44,6 @@ constexpr const char* kL3Dir = "l3_vlm_qa_v1";
 constexpr const char* kL4Dir = "l4_cot_v1";
 constexpr const char* kCpReferences = "cp_eval/references.jsonl";
 constexpr const char* kIndexProvenance = "index_provenance.jsonl";
-constexpr std::array<const char*, 3> kLayers = {"L2", "L3", "L4"};
 constexpr std::array<const char*, 3> kStatuses = {"pass", "pending", "reject"};
 // The paper's five consistency checks (Table "Annotation validation"), as db::CheckRecord names them.
 constexpr std::array<const char*, 5> kFiveChecks = {"schema", "direction", "object_source", "target_separation",
@@ -372,7 +372,8 @@ class ReleaseWriter {
   }
 
   void load_versions() {
-    for (const char* layer : kLayers) {
+    for (const Layer l : kDraftedLayers) {
+      const std::string layer(layer_name(l));
       auto& counts = status_counts_[layer];
       for (const char* s : kStatuses) counts[s] = 0;
       for (auto& v : db::current_versions(wdb_.conn(), layer)) {
@@ -818,14 +819,15 @@ class ReleaseWriter {
     std::pair<int, int> rule_answer{0, 0};
     std::map<std::string, std::map<std::string, int>> inspected;
     std::map<std::string, std::map<std::string, int>> drafters;  // layer -> drafter -> texts
-    for (const char* l : kLayers) {
+    for (const Layer layer : kDraftedLayers) {
+      const std::string l(layer_name(layer));
       for (const char* s : {"pass", "pending"}) inspected[l][s] = 0;
       drafters[l] = {};
     }
     // Items that went out passed although a check fails: only with a reviewer's recorded
     // override, counted here so the release says how many.
     std::map<std::string, int> overridden;
-    for (const char* l : kLayers) overridden[l] = 0;
+    for (const Layer l : kDraftedLayers) overridden[std::string(layer_name(l))] = 0;
     json overridden_items = json::array();
     for (const Version* v : exported_) {
       ++inspected[layer_of(v->v.item_id)][v->status];
@@ -886,12 +888,8 @@ class ReleaseWriter {
   }
 
   static std::string layer_of(const std::string& item_id) {
-    for (const char* l : kLayers) {
-      const std::string tag = std::string(".") + l;
-      const auto p = item_id.find(tag);
-      if (p != std::string::npos && (p + tag.size() == item_id.size() || item_id[p + tag.size()] == '.')) return l;
-    }
-    return "other";
+    const auto id = parse_item_id(item_id);
+    return id ? std::string(layer_name(id->layer)) : "other";
   }
 
   void write_manifest() {
@@ -917,7 +915,7 @@ class ReleaseWriter {
                          {"sha256", sha256_hex(std::string(kCpPrompt) + "\n")},
                          {"file", std::string("templates/") + kCpPromptVersion + ".txt"}};
     json exported = json::object();
-    for (const char* l : kLayers) exported[l] = 0;
+    for (const Layer l : kDraftedLayers) exported[std::string(layer_name(l))] = 0;
     for (const Version* v : exported_)
       exported[layer_of(v->v.item_id)] = exported[layer_of(v->v.item_id)].get<int>() + 1;
     const json m = {{"format", kReleaseFormat},

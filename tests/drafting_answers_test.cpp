@@ -56,7 +56,7 @@ TEST(DraftingAnswers, NonStringAnswerOfARuleTemplateIsACheckFailureNotACrash) {
     return r;
   });
   DraftOptions o = http_options(dbp, server);
-  o.layers = {"L2", "L3"};
+  o.layers = {covlm::Layer::L2, covlm::Layer::L3};
   o.max_attempts = 2;
   DraftReport r;
   ASSERT_NO_THROW(r = run_drafts(o));
@@ -161,7 +161,7 @@ TEST(DraftingAnswers, BananaModelPassesNoL3Item) {
     return r;
   });
   DraftOptions o = http_options(dbp, server);
-  o.layers = {"L2", "L3"};
+  o.layers = {covlm::Layer::L2, covlm::Layer::L3};
   o.rules_file = rules_v2();
   o.max_attempts = 2;
   const DraftReport r = run_drafts(o);

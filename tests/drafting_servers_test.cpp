@@ -103,7 +103,7 @@ TEST(DraftingServers, ServerSlowerThanTheTimeoutGivesUpAndReportsProgressWhileWa
     return r;
   });
   DraftOptions o = http_options(dbp, server);
-  o.layers = {"L2"};
+  o.layers = {covlm::Layer::L2};
   o.client.total_timeout_s = 0.3;
   o.client.give_up_after_s = 2;
   o.client.max_retries = 50;
@@ -178,7 +178,7 @@ TEST(DraftingServers, LengthWithCompleteJsonIsKeptAndACutAnswerIsAskedOnceWithMo
     return r;
   });
   DraftOptions o = http_options(dbp, server);
-  o.layers = {"L2"};
+  o.layers = {covlm::Layer::L2};
   o.max_attempts = 1;
   const DraftReport r = run_drafts(o);
   EXPECT_EQ(r.passed, r.items);
@@ -221,7 +221,7 @@ TEST(DraftingServers, TemperatureExtraBodyAndUserAgentReachTheServer) {
   const fs::path dbp = rule_db("servers-options");
   ModelServer server;
   DraftOptions o = http_options(dbp, server);
-  o.layers = {"L2"};
+  o.layers = {covlm::Layer::L2};
   o.client.temperature = 0.7;
   o.client.extra_body = R"({"repetition_penalty": 1.05, "chat_template_kwargs": {"enable_thinking": false}})";
   const DraftReport r = run_drafts(o);

@@ -94,7 +94,7 @@ TEST(Drafting, RerunAsksNothingCachedAndRefreshAsksAgain) {
   const fs::path dbp = rule_db("cache");
   ModelServer server;
   DraftOptions o = http_options(dbp, server);
-  o.layers = {"L2"};
+  o.layers = {covlm::Layer::L2};
   const DraftReport first = run_drafts(o);
   const int asked = server.requests();
   ASSERT_EQ(first.drafted, first.items);
@@ -128,7 +128,7 @@ TEST(Drafting, FailingDraftIsAskedAgainThenKeptWithItsFailures) {
     return r;
   });
   DraftOptions o = http_options(dbp, server);
-  o.layers = {"L2"};
+  o.layers = {covlm::Layer::L2};
   o.max_attempts = 3;
   const DraftReport r = run_drafts(o);
   EXPECT_EQ(r.kept_with_failures, r.items);
@@ -163,7 +163,7 @@ TEST(Drafting, MalformedTruncatedAndSchemaBreakingAnswersAreAskedAgain) {
     return r;
   });
   DraftOptions o = http_options(dbp, server);
-  o.layers = {"L2"};
+  o.layers = {covlm::Layer::L2};
   const DraftReport r = run_drafts(o);
   EXPECT_EQ(r.passed, r.items);
   EXPECT_EQ(r.reasks, r.items);
@@ -207,7 +207,7 @@ TEST(Drafting, ServerFaultsAreRetriedAndNothingIsLost) {
     return r;
   });
   DraftOptions o = http_options(dbp, server);
-  o.layers = {"L2", "L4"};
+  o.layers = {covlm::Layer::L2, covlm::Layer::L4};
   o.client.max_retries = 8;
   o.client.max_bad_response_retries = 4;
   const DraftReport r = run_drafts(o);
@@ -231,7 +231,7 @@ TEST(Drafting, ContextLengthErrorIsRecordedNotRetriedAndARerunTakesItUp) {
     return r;
   });
   DraftOptions o = http_options(dbp, server);
-  o.layers = {"L2", "L4"};
+  o.layers = {covlm::Layer::L2, covlm::Layer::L4};
   const DraftReport r = run_drafts(o);
   db::WorkDb w(dbp);
   const int64_t cp = count(w, "SELECT COUNT(*) FROM frames WHERE complete_horizon = 1");

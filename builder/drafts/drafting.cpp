@@ -47,8 +47,9 @@ Inputs load_inputs(const DraftOptions& o) {
           drafts::load_prompts(o.prompts_file.empty() ? drafts::default_prompts_path() : o.prompts_file)};
 }
 
-bool wants(const DraftOptions& o, const char* layer) {
-  return std::find(o.layers.begin(), o.layers.end(), layer) != o.layers.end();
+bool wants(const DraftOptions& o, const std::string& layer) {
+  const auto l = parse_layer(layer);
+  return l && std::find(o.layers.begin(), o.layers.end(), *l) != o.layers.end();
 }
 
 // The items of a frame: L2, the L3 records (those with an answer to draft), and L4 for a CP
@@ -195,7 +196,7 @@ class Drafter {
       std::map<std::string, db::Item> by_id;
       for (auto& it : db::items(db_.conn())) by_id[it.item_id] = it;
       for (const auto& r : db::open_regeneration_requests(db_.conn())) {
-        if (!by_id.count(r.item_id) || !wants(o_, by_id[r.item_id].layer.c_str())) continue;
+        if (!by_id.count(r.item_id) || !wants(o_, by_id[r.item_id].layer)) continue;
         const auto cur = db::current_version(db_.conn(), r.item_id);
         std::string cats;
         for (const auto& d : db::decisions(db_.conn(), r.item_id))
@@ -208,7 +209,8 @@ class Drafter {
         ++report_.items;
       }
     }
-    for (const char* layer : {"L2", "L3", "L4"}) {
+    for (const Layer l : kDraftedLayers) {
+      const std::string layer(layer_name(l));
       if (o_.regenerate || !wants(o_, layer)) continue;
       const auto ids = db::undrafted_item_ids(db_.conn(), layer);
       const auto all = db::items(db_.conn(), layer);

@@ -15,6 +15,7 @@
 #include <string>
 #include <vector>
 
+#include "builder/layers/layer.h"
 #include "builder/vlm/client.h"
 
 namespace covlm {
@@ -30,7 +31,7 @@ struct DraftOptions {
   int64_t image_pixel_budget = 1048576;
   int max_attempts = 3;                 // per item, the first included
   bool refresh = false;                 // ask again even when the request is cached
-  std::vector<std::string> layers{"L2", "L3", "L4"};
+  std::vector<Layer> layers{kDraftedLayers.begin(), kDraftedLayers.end()};
   int64_t limit = 0;                    // draft at most this many items in this run (0: all)
   bool regenerate = false;              // draft the items reviewers asked to regenerate, not new ones
   bool preflight = true;                // GET /v1/models on each server before drafting (http)

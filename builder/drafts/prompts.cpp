@@ -4,6 +4,7 @@
 #include <sstream>
 #include <stdexcept>
 
+#include "builder/layers/layer.h"
 #include "builder/paths.h"
 #include "builder/util/sha256.h"
 
@@ -102,9 +103,10 @@ PromptSet load_prompts(const std::filesystem::path& file) {
   p.common_rules = join_lines(need(j, "common_rules", f, ""), f, "common_rules");
   p.retry = join_lines(need(j, "retry", f, ""), f, "retry");
   p.output = join_lines(need(j, "output", f, ""), f, "output");
-  for (const char* name : {"L2", "L3", "L4"}) {
-    const json& l = need(need(j, "layers", f, ""), name, f, "layers");
-    const std::string where = std::string("layers.") + name;
+  for (const Layer layer : kDraftedLayers) {
+    const std::string name(layer_name(layer));
+    const json& l = need(need(j, "layers", f, ""), name.c_str(), f, "layers");
+    const std::string where = "layers." + name;
     LayerPrompt lp;
     lp.schema_name = need(l, "schema_name", f, where).get<std::string>();
     lp.task = join_lines(need(l, "task", f, where), f, where + ".task");

@@ -27,6 +27,7 @@
 
 #include "builder/drafts/evaluate.h"
 #include "builder/drafts/prompts.h"
+#include "builder/layers/layer.h"
 #include "builder/layers/templates.h"
 #include "builder/paths.h"
 #include "db/audit_db.h"
@@ -102,6 +103,8 @@ ReviewController::ReviewController(db::WorkDb& db, fs::path spd_root, const Revi
     for (auto& st : db::item_statuses(c)) all.emplace(st.item_id, std::move(st));
     for (const auto& id : ids) {
       auto it = all.find(id);
+      std::string why;
+      if (!parse_item_id(id, &why)) throw db::ReviewError(why);
       if (it == all.end()) throw db::ReviewError("unknown item '" + id + "'");
       queue_.push_back({it->second, false, {}});
     }

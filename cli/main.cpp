@@ -7,6 +7,7 @@
 #include <string_view>
 
 #include "cli/commands.h"
+#include "cli/dispatch.h"
 #include "covlm/version.h"
 
 namespace {
@@ -15,13 +16,7 @@ constexpr int kUsageError = 2;
 // CLI::ExitCodes: IncorrectConstruction (100) up to BaseClass (127).
 constexpr int kCli11FirstCode = 100, kCli11LastCode = 127;
 
-struct Command {
-  std::string_view name;
-  int (*run)(int, char**);
-  std::string_view summary;
-};
-
-constexpr Command kCommands[] = {
+constexpr covlm::cli::Subcommand kCommands[] = {
     {"synth", covlm::cli::RunSynth, "write a synthetic V2X-Seq-SPD tree (with ground truth beside it)"},
     {"inspect", covlm::cli::RunInspect, "read a V2X-Seq-SPD tree; print its summary and every problem"},
     {"build", covlm::cli::RunBuild, "fill the work database: rule layers, then drafts (HTTP or offline) and checks"},
@@ -32,48 +27,27 @@ constexpr Command kCommands[] = {
     {"eval", covlm::cli::RunEval, "score CDQA or CP predictions against a release"},
 };
 
-void print_help() {
-  std::printf("covlm %s: builds and reviews the CoVLM-Bench cooperative-driving benchmark\n\n",
-              covlm::kToolkitVersion);
-  std::printf("usage: covlm <command> [options]   (covlm <command> --help for its options)\n\n");
-  std::printf("commands:\n");
-  for (const auto& c : kCommands)
-    std::printf("  %-10.*s %.*s\n", static_cast<int>(c.name.size()), c.name.data(),
-                static_cast<int>(c.summary.size()), c.summary.data());
-  std::printf("\n  --help     this text\n  --version  the toolkit version\n");
-}
-
 }  // namespace
 
 int main(int argc, char** argv) {
-  if (argc < 2) {
-    print_help();
-    return 2;
-  }
-  const std::string_view first = argv[1];
-  if (first == "--help" || first == "-h" || first == "help") {
-    print_help();
-    return 0;
-  }
+  const std::string_view first = argc >= 2 ? std::string_view(argv[1]) : std::string_view();
   if (first == "--version" || first == "-V") {
     std::printf("covlm %s\n", covlm::kToolkitVersion);
     return 0;
   }
-  for (const auto& c : kCommands) {
-    if (c.name != first) continue;
-    try {
-      // Every usage error exits 2: CLI11's own exit codes (100 and up, from CLI11_PARSE) and
-      // the CLI::ValidationError a command throws after parsing are mapped here, in one place.
-      const int rc = c.run(argc - 1, argv + 1);
-      return rc >= kCli11FirstCode && rc <= kCli11LastCode ? kUsageError : rc;
-    } catch (const CLI::Error& e) {
-      std::fprintf(stderr, "covlm %s: usage error: %s\n", argv[1], e.what());
-      return kUsageError;
-    } catch (const std::exception& e) {
-      std::fprintf(stderr, "covlm %s: error: %s\n", argv[1], e.what());
-      return 1;
-    }
+  const std::string header = std::string("covlm ") + covlm::kToolkitVersion +
+                             ": builds and reviews the CoVLM-Bench cooperative-driving benchmark\n\n"
+                             "usage: covlm <command> [options]   (covlm --version: the toolkit version)";
+  try {
+    // Every usage error exits 2: CLI11's own exit codes (100 and up, from CLI11_PARSE) and
+    // the CLI::ValidationError a command throws after parsing are mapped here, in one place.
+    const int rc = covlm::cli::dispatch("covlm", header, kCommands, argc, argv);
+    return rc >= kCli11FirstCode && rc <= kCli11LastCode ? kUsageError : rc;
+  } catch (const CLI::Error& e) {
+    std::fprintf(stderr, "covlm %s: usage error: %s\n", argv[1], e.what());
+    return kUsageError;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "covlm %s: error: %s\n", argv[1], e.what());
+    return 1;
   }
-  std::fprintf(stderr, "covlm: unknown command '%s' (see covlm --help)\n", argv[1]);
-  return 2;
 }

@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "cli/commands.h"
+#include "cli/dispatch.h"
 #include "cli/options.h"
 #include "cli/review_hooks.h"
 #include "db/audit_db.h"
@@ -107,17 +108,15 @@ int Report(int argc, char** argv) {
 }  // namespace
 
 int RunAudit(int argc, char** argv) {
-  const std::string which = argc >= 2 ? argv[1] : "";
-  if (which == "sample") return Sample(argc - 1, argv + 1);
-  if (which == "adjudicate") return Adjudicate(argc - 1, argv + 1);
-  if (which == "report") return Report(argc - 1, argv + 1);
-  std::printf("covlm audit sample     --work DB --n 100 --seed S [--strata layer,group] [--layers L3,L4] [--list]\n"
-              "covlm review --work DB --reviewer NAME --audit [--audit-sample N]   (the blind audit window)\n"
-              "covlm review mark ITEM --work DB --reviewer NAME --audit --pass | --reject --category C\n"
-              "covlm audit adjudicate ITEM --work DB --verdict pass|reject [--category C] --adjudicator NAME [--sample N]\n"
-              "covlm audit report     --work DB --out DIR [--format md|json|both] [--sample N]\n"
-              "(without --sample: the first sample drawn)\n");
-  return which == "--help" || which == "-h" ? 0 : 2;
+  static constexpr Subcommand kAuditCommands[] = {
+      {"sample", Sample, "draw (or list) the audit sample: --work DB --n 100 --seed S [--strata layer,group] [--layers L3,L4]"},
+      {"adjudicate", Adjudicate, "settle a disagreement: ITEM --work DB --verdict pass|reject --adjudicator NAME"},
+      {"report", Report, "first-pass error rates and agreement: --work DB --out DIR [--format md|json|both]"},
+  };
+  return dispatch("covlm audit",
+                  "The two-reviewer audit. Reviewers judge the sample blind in the window\n"
+                  "(covlm review --work DB --reviewer NAME --audit) or with covlm review mark ITEM ... --audit.",
+                  kAuditCommands, argc, argv);
 }
 
 }  // namespace covlm::cli

@@ -7,6 +7,7 @@
 #include <fstream>
 
 #include "cli/commands.h"
+#include "cli/dispatch.h"
 #include "eval/answer_normalize.h"
 #include "eval/cdqa_baselines.h"
 #include "eval/cdqa_eval.h"
@@ -74,29 +75,34 @@ int run_baselines(int argc, char** argv) {
   return 0;
 }
 
+int run_cdqa(int argc, char** argv) {
+  return run_eval<eval::CdqaReport, eval::CdqaOptions>(
+      argc, argv, "cdqa",
+      "CDQA accuracy per task and condition over the eligible items; Overall, Best absent, Delta, task groups.",
+      [](const std::filesystem::path& rel) { return rel / eval::kCdqaReferencesPath; },
+      [](const auto& r, const auto& p, const auto& o) { return eval::evaluate_cdqa_files(r, p, o); },
+      [](const eval::CdqaReport& r) { return eval::format_cdqa_markdown(r); });
+}
+
+int run_cp(int argc, char** argv) {
+  return run_eval<eval::CpReport, eval::CpOptions>(
+      argc, argv, "cp", "Cooperative planning: L2 at 0.5-3.0 s (FDE), command accuracy, balanced accuracy, Parse %.",
+      [](const std::filesystem::path& rel) { return eval::cp_references_in(rel); },
+      [](const auto& r, const auto& p, const auto& o) { return eval::evaluate_cp_files(r, p, o); },
+      [](const eval::CpReport& r) { return eval::format_cp_markdown(r); });
+}
+
+constexpr Subcommand kEvalCommands[] = {
+    {"cdqa", run_cdqa, "score CDQA predictions: accuracy per task and condition, Overall, Best absent, Delta"},
+    {"cp", run_cp, "score CP predictions: L2 at 0.5-3.0 s, FDE, command accuracy, balanced accuracy, Parse %"},
+    {"baselines", run_baselines, "the text-only baselines of a release's CDQA prompts"},
+};
+
 }  // namespace
 
 int RunEval(int argc, char** argv) {
-  const std::string which = argc >= 2 ? argv[1] : "";
-  if (which == "cdqa")
-    return run_eval<eval::CdqaReport, eval::CdqaOptions>(
-        argc - 1, argv + 1, "cdqa",
-        "CDQA accuracy per task and condition over the eligible items; Overall, Best absent, Delta, task groups.",
-        [](const std::filesystem::path& rel) { return rel / eval::kCdqaReferencesPath; },
-        [](const auto& r, const auto& p, const auto& o) { return eval::evaluate_cdqa_files(r, p, o); },
-        [](const eval::CdqaReport& r) { return eval::format_cdqa_markdown(r); });
-  if (which == "cp")
-    return run_eval<eval::CpReport, eval::CpOptions>(
-        argc - 1, argv + 1, "cp",
-        "Cooperative planning: L2 at 0.5-3.0 s (FDE), command accuracy, balanced accuracy, Parse %.",
-        [](const std::filesystem::path& rel) { return eval::cp_references_in(rel); },
-        [](const auto& r, const auto& p, const auto& o) { return eval::evaluate_cp_files(r, p, o); },
-        [](const eval::CpReport& r) { return eval::format_cp_markdown(r); });
-  if (which == "baselines") return run_baselines(argc - 1, argv + 1);
-  std::fprintf(stderr,
-               "usage: covlm eval cdqa|cp --release DIR --pred FILE [--split val] [--format md|json] [--out FILE]\n"
-               "       covlm eval baselines --release DIR [--format md|json] [--out FILE]\n");
-  return which == "--help" || which == "-h" ? 0 : 2;
+  return dispatch("covlm eval", "Score predictions against a release the way the paper does.", kEvalCommands, argc,
+                  argv);
 }
 
 }  // namespace covlm::cli

@@ -11,6 +11,7 @@
 
 #include "builder/drafts/drafting.h"
 #include "cli/commands.h"
+#include "cli/dispatch.h"
 #include "cli/review_hooks.h"
 #include "db/drafts_db.h"
 #include "db/review_db.h"
@@ -299,13 +300,7 @@ int Register(int argc, char** argv) {
   return 0;
 }
 
-struct Sub {
-  const char* name;
-  int (*run)(int, char**);
-  const char* summary;
-};
-
-const Sub kSubs[] = {
+constexpr Subcommand kReviewCommands[] = {
     {"sheets", RunReviewSheets, "render review sheets offscreen (EGL) to PNG"},
     {"mark", Mark, "record pass / reject (with categories) for items"},
     {"import", Import, "import decisions from JSONL or CSV"},
@@ -321,17 +316,8 @@ const Sub kSubs[] = {
 }  // namespace
 
 int RunReview(int argc, char** argv) {
-  if (argc >= 2) {
-    const std::string first = argv[1];
-    for (const auto& s : kSubs)
-      if (first == s.name) return s.run(argc - 1, argv + 1);
-    if (first == "--help" || first == "-h") {
-      std::printf("covlm review --work FILE.db --reviewer NAME [filters]   open the review window\n\n");
-      for (const auto& s : kSubs) std::printf("covlm review %-17s %s\n", s.name, s.summary);
-      return 0;
-    }
-  }
-  return RunReviewWindow(argc, argv);
+  // Without a sub-command: the review window (its options are RunReviewWindow's).
+  return dispatch("covlm review", "", kReviewCommands, argc, argv, RunReviewWindow);
 }
 
 }  // namespace covlm::cli

@@ -176,6 +176,35 @@ std::vector<Rule> rules_for(const std::vector<PromptView>& prompts) {
                        if (o.d < p.o_r->d && (!p.o_e || o.token != p.o_e->token)) best = &o;
                      return json(distance_text(best ? best->d : p.o_r->d));
                    }});
+  rules.push_back({"nearest_roadside_distance", "nearest token", [](const PromptView& p) {
+                     return json(p.catalog.empty() ? "N/A" : distance_text(p.catalog.front().d));
+                   }});
+  // The ego side labels only what its camera sees, so a catalog position outside the camera's
+  // field of view (or beyond its labelling range) can only be a roadside-only object. The
+  // half-angle and range are swept, and the best is kept, as for every other rule.
+  for (const double half_deg : {15.0, 20.0, 22.5, 25.0, 27.5, 30.0, 35.0, 45.0, 60.0}) {
+    for (const double range : {80.0, 100.0, 120.0}) {
+      auto outside = [half_deg, range](const CatalogObject& o) {
+        constexpr double kDegPerRad = 57.29577951308232;
+        return std::abs(std::atan2(o.x, o.y)) * kDegPerRad > half_deg || o.d > range;
+      };
+      char name[96];
+      std::snprintf(name, sizeof name, "outside a %.1f deg field of view or beyond %.0f m", half_deg, range);
+      rules.push_back({"roadside_only_objects", std::string("tokens ") + name, [=](const PromptView& p) {
+                         return tokens(p, outside);
+                       }});
+      rules.push_back({"roadside_only_objects", std::string("[O_r] and tokens ") + name, [=](const PromptView& p) {
+                         return tokens(p, [&](const CatalogObject& o) {
+                           return (p.o_r && o.token == p.o_r->token) || outside(o);
+                         });
+                       }});
+      rules.push_back({"nearest_roadside_distance", std::string("nearest token ") + name, [=](const PromptView& p) {
+                         for (const auto& o : p.catalog)
+                           if (outside(o) || (p.o_r && o.token == p.o_r->token)) return json(distance_text(o.d));
+                         return json("N/A");
+                       }});
+    }
+  }
   rules.push_back({"roadside_constraint", "O_r in the ego's lane ahead -> Yes", [](const PromptView& p) {
                      return json(p.o_r && std::abs(p.o_r->x) < 3.5 && p.o_r->y > -2 ? "Yes" : "No");
                    }});

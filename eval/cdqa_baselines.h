@@ -10,8 +10,10 @@
 //   the references themselves: an upper bound for any constant strategy);
 // - catalog heuristic: per task several rules over the catalog and the tokens the questions
 //   name (the roadside-view question names a roadside-only object; the ego-view one an
-//   ego-grounded one; positions and distances are printed), and per task and condition the best
-//   of them, again chosen on the references: an adversary that tries hard.
+//   ego-grounded one; positions and distances are printed, and the ego side labels only what its
+//   camera sees, so a position outside a field-of-view cone can only be roadside-only), and per
+//   task and condition the best of them, again chosen on the references: an adversary that
+//   tries hard.
 //
 // Targets (the report says whether they hold): no text-only strategy above 15 % on roadside-only
 // objects or nearest roadside distance in any condition; under ego_only and blank no strategy's

@@ -1,6 +1,7 @@
 #include "builder/drafts/offline.h"
 
 #include <cstdio>
+#include <string_view>
 
 #include "builder/drafts/answer_checks.h"
 #include "builder/drafts/prompts.h"
@@ -16,12 +17,20 @@ std::string m1(double v) {
   return b;
 }
 
+// "traffic_cone" -> "a traffic cone", "object" -> "an object": the category as a reader writes it.
+std::string with_article(std::string category) {
+  for (char& c : category)
+    if (c == '_') c = ' ';
+  const bool vowel = !category.empty() && std::string_view("aeiou").find(category.front()) != std::string_view::npos;
+  return (vowel ? "an " : "a ") + category;
+}
+
 // "[E1] a car 12.3 m ahead on the left, going straight": one clause per object, so the
 // direction check judges each object on its own.
 std::string mention(const IdentifiedObject& o) {
   const ObjectRecord& r = *o.record;
-  return "[" + o.id + "] a " + r.category + " " + m1(r.distance_m) + " " + position_phrase(r.position_bin) + ", " +
-         motion_phrase(r.motion);
+  return "[" + o.id + "] " + with_article(r.category) + " " + m1(r.distance_m) + " " + position_phrase(r.position_bin) +
+         ", " + motion_phrase(r.motion);
 }
 
 std::string list_objects(const std::vector<const IdentifiedObject*>& objs, size_t max_n) {

@@ -2,6 +2,7 @@
 #include <CLI/CLI.hpp>
 
 #include <cstdio>
+#include <string>
 
 #include "cli/review_hooks.h"
 #include "db/work_db.h"
@@ -12,8 +13,8 @@ namespace covlm::cli {
 namespace {
 
 void add_filters(CLI::App& app, db::StatusFilter& f) {
-  app.add_option("--layer", f.layer, "L2, L3 or L4");
-  app.add_option("--split", f.split, "train or val");
+  app.add_option("--layer", f.layer, "L2, L3 or L4")->check(CLI::IsMember({"L2", "L3", "L4"}));
+  app.add_option("--split", f.split, "train or val")->check(CLI::IsMember({"train", "val"}));
   app.add_option("--status", f.status, db::review_status_names());
   app.add_option("--template", f.template_id, "an L3 template id");
   app.add_option("--sample", f.sample_id, "one frame's items");
@@ -57,11 +58,31 @@ int RunReviewSheets(int argc, char** argv) {
   add_filters(app, o.filter);
   app.add_flag("--per-frame", o.per_frame, "one sheet per frame with all its QA records");
   app.add_flag("--raw-images", o.raw_images, "camera images with the reviewer's boxes instead of the model's annotated views");
-  app.add_option("--width", o.width, "sheet width")->capture_default_str();
-  app.add_option("--height", o.height, "sheet height")->capture_default_str();
+  app.add_option("--width", o.width, "sheet width (at least " + std::to_string(review::kMinSheetWidth) + ")")
+      ->capture_default_str();
+  app.add_option("--height", o.height,
+                 "page height (at least " + std::to_string(review::kMinSheetHeight) +
+                     "); a sheet whose text or catalog needs more grows taller")
+      ->capture_default_str();
+  bool allow_missing = false;
+  app.add_flag("--allow-missing-images", allow_missing,
+               "exit 0 even when pictures are missing or unreadable (they are drawn as placeholders either way)");
   CLI11_PARSE(app, argc, argv);
+  if (const std::string p = review::sheet_size_problem(o.width, o.height); !p.empty())
+    throw CLI::ValidationError("--width/--height", p);
   o.log = stderr;
-  review::render_review_sheets(o);  // it logs progress and the summary
+  const review::SheetsReport r = review::render_review_sheets(o);  // it logs progress and the summary
+  if (r.sheets == 0) {
+    std::fprintf(stderr, "covlm review sheets: no drafted item matches the filters; nothing written\n");
+    return 1;
+  }
+  if (!r.bad_images.empty() && !allow_missing) {
+    std::fprintf(stderr,
+                 "covlm review sheets: %zu picture(s) missing or unreadable (drawn as placeholders, named above); "
+                 "exit 6 (--allow-missing-images to accept them)\n",
+                 r.bad_images.size());
+    return 6;
+  }
   return 0;
 }
 

@@ -271,7 +271,9 @@ TEST_F(SheetRender, SameDataGivesIdenticalPixels) {
   const cv::Mat first = renderer().render(a);
   const cv::Mat other = renderer().render(b);
   const cv::Mat again = renderer().render(a);
-  EXPECT_GT(cv::norm(first, other, cv::NORM_INF), 0);
+  // The long text and 60 more rows grow that sheet; the next is drawn as if it were the first.
+  EXPECT_GT(other.rows, first.rows);
+  ASSERT_EQ(again.size(), first.size());
   EXPECT_EQ(cv::norm(first, again, cv::NORM_INF), 0);
 }
 
@@ -312,11 +314,11 @@ TEST_F(SheetRender, MissingImageDrawsAPlaceholder) {
   const SheetLayout L = layout();
   const SheetRect road = letterbox(L.roadside_area, 1920, 1080);
   EXPECT_LT(panel_difference(sheet, road, d.roadside.bgr), 3.0);
-  // The ego panel is the flat placeholder with its message in the middle, and no blue.
+  // The ego panel is the flat placeholder with its red frame and message, and no blue.
   const cv::Vec3b panel = sheet.at<cv::Vec3b>(static_cast<int>(L.ego_area.min.y) + 5,
                                               static_cast<int>(L.ego_area.min.x) + 5);
   EXPECT_GT(ink_pixels(sheet, L.ego_area, panel), 100);
-  EXPECT_LT(ink_pixels(sheet, L.ego_area, panel), 5000);
+  EXPECT_LT(ink_pixels(sheet, L.ego_area, panel), 12000);
   const cv::Mat area = sheet(pixels(L.ego_area));
   int blue = 0;
   for (int y = 0; y < area.rows; ++y)

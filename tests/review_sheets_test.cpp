@@ -246,7 +246,7 @@ TEST_F(ReviewSheets, ItemSheetsShowTheSourcePicturesAndText) {
     if (!fs::exists(file)) continue;  // a template id this catalog does not have
     const cv::Mat sheet = cv::imread(file.string(), cv::IMREAD_COLOR);
     ASSERT_EQ(sheet.cols, 1600) << name;
-    ASSERT_EQ(sheet.rows, 900) << name;
+    ASSERT_GE(sheet.rows, 900) << name;  // taller when the catalog needs it
     EXPECT_GT(matching_share(sheet, ego_pic, ego), 0.85) << name;
     EXPECT_GT(matching_share(sheet, road_pic, road), 0.85) << name;
     // The comparison tells the two pictures apart.
@@ -304,8 +304,8 @@ TEST_F(ReviewSheets, EachFramesImagesAreDecodedOnceAcrossFrames) {
   o.work_db = path;
   o.out = testing::temp_dir("review-sheets-across-out");
   o.filter.template_id = "nearest_roadside_distance";  // one L3 item per frame keeps the run short ...
-  o.width = 800;
-  o.height = 450;
+  o.width = kMinSheetWidth;
+  o.height = kMinSheetHeight;
   SheetsReport one = render_review_sheets(o);
   EXPECT_GE(one.frames, 2);
   EXPECT_EQ(one.sheets, one.frames);

@@ -342,6 +342,7 @@ struct OffscreenRenderer::Impl {
   // them before the context they live in.
   EglContext egl;
   Framebuffer framebuffer;
+  int framebuffer_height = 0;  // rows; sheets grown taller get a new framebuffer
   ImGuiSession imgui;
   std::vector<CachedTexture> cache;
   OffscreenStats stats;
@@ -354,6 +355,7 @@ struct OffscreenRenderer::Impl {
         layout(sheet_layout(ImVec2(static_cast<float>(o.width), static_cast<float>(o.height)))),
         egl(),
         framebuffer(o.width, o.height),
+        framebuffer_height(o.height),
         imgui(o.load_fonts),
         readback(o.height, o.width, CV_8UC4) {}
 
@@ -430,36 +432,49 @@ struct OffscreenRenderer::Impl {
     textures.roadside = texture_for(data.roadside, uncached);
     textures.bold = imgui.bold();
 
-    const ImVec2 size(static_cast<float>(options.width), static_cast<float>(options.height));
+    const ImVec2 page(static_cast<float>(options.width), static_cast<float>(options.height));
     ImGuiIO& io = ImGui::GetIO();
-    // Laid out twice, the first pass discarded: ImGui decides some things (a child window's
-    // scrollbar) from the previous frame's content, which would otherwise be the last sheet's.
+    // Laid out twice: the first pass, on the page, measures the text and catalog panels (and
+    // leaves nothing of the last sheet in ImGui's state); the second draws a sheet grown to
+    // hold them, so no row or line is ever cut off.
+    SheetDrawOptions draw;
+    draw.page_height = page.y;
+    SheetContentHeights content;
+    ImVec2 size = page;
     for (int pass = 0; pass < 2; ++pass) {
       ImGui_ImplOpenGL3_NewFrame();
       io.DisplaySize = size;
       io.DisplayFramebufferScale = ImVec2(1, 1);
       io.DeltaTime = 1.0f / 60;
       ImGui::NewFrame();
-      draw_sheet(data, textures, size);
+      draw_sheet(data, textures, size, draw, pass == 0 ? &content : nullptr);
       ImGui::Render();
+      if (pass == 0) size.y = sheet_height_for(page, content);
     }
+    const int width = options.width, height = static_cast<int>(size.y);
+    if (height > framebuffer_height) {
+      // Grown in steps, so a run of slightly different heights reallocates rarely.
+      framebuffer_height = (height + 255) / 256 * 256;
+      framebuffer = Framebuffer(width, framebuffer_height);
+    }
+    if (readback.rows != height) readback = cv::Mat(height, width, CV_8UC4);
 
     glBindFramebuffer(GL_FRAMEBUFFER, framebuffer.fbo.get());
-    glViewport(0, 0, options.width, options.height);
+    glViewport(0, 0, width, height);
     glClearColor(1, 1, 1, 1);
     glClear(GL_COLOR_BUFFER_BIT);
     ImGui_ImplOpenGL3_RenderDrawData(ImGui::GetDrawData());
     check_gl("ImGui_ImplOpenGL3_RenderDrawData");
 
     glPixelStorei(GL_PACK_ALIGNMENT, 4);
-    glReadPixels(0, 0, options.width, options.height, GL_BGRA, GL_UNSIGNED_BYTE, readback.data);
+    glReadPixels(0, 0, width, height, GL_BGRA, GL_UNSIGNED_BYTE, readback.data);
     check_gl("glReadPixels");
-    // A new buffer only while the caller still holds the previous sheet: first touches of a
-    // fresh 4-6 MB buffer (page faults) cost more than the readback itself.
-    if (output.u == nullptr || output.u->refcount > 1)
-      output = cv::Mat(options.height, options.width, CV_8UC3);
-    for (int y = 0; y < options.height; ++y) {
-      cv::Mat row = output.row(options.height - 1 - y);  // GL's rows run bottom-up
+    // A new buffer only while the caller still holds the previous sheet (or it has another
+    // height): first touches of a fresh 4-6 MB buffer (page faults) cost more than the readback.
+    if (output.u == nullptr || output.u->refcount > 1 || output.rows != height)
+      output = cv::Mat(height, width, CV_8UC3);
+    for (int y = 0; y < height; ++y) {
+      cv::Mat row = output.row(height - 1 - y);  // GL's rows run bottom-up
       cv::cvtColor(readback.row(y), row, cv::COLOR_BGRA2BGR);
     }
     uncached.clear();

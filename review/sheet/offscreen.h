@@ -48,8 +48,9 @@ class OffscreenRenderer {
   OffscreenRenderer(const OffscreenRenderer&) = delete;
   OffscreenRenderer& operator=(const OffscreenRenderer&) = delete;
 
-  // The sheet as 8-bit BGR, options.height rows by options.width columns. The output depends
-  // only on `data` (each sheet is laid out twice, so nothing carries over from the last one).
+  // The sheet as 8-bit BGR, options.width columns by at least options.height rows: a sheet whose
+  // text or catalog does not fit the page grows taller (sheet_height_for), never cut off. The
+  // output depends only on `data` (each sheet is laid out twice, so nothing carries over).
   // The Mat is the caller's: its buffer is reused for a later sheet only once the caller has
   // let go of it, so holding (or queueing to a SheetPngWriter) a sheet is safe.
   cv::Mat render(const SheetData& data);

@@ -3,7 +3,9 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cfloat>
 #include <filesystem>
+#include <optional>
 
 namespace covlm::review {
 namespace {
@@ -66,6 +68,17 @@ ImU32 label_text_colour(ImU32 bg) {
   return luminance > 0.55f ? rgb(20, 20, 20) : rgb(255, 255, 255);
 }
 
+struct PlacedRect {
+  ImVec2 min, max;
+  bool overlaps(const PlacedRect& o) const {
+    return min.x < o.max.x && o.min.x < max.x && min.y < o.max.y && o.min.y < max.y;
+  }
+};
+
+// Box outlines first, then the labels, each put where it covers no other label: above the box,
+// above its right end, below it, inside its top; failing those, the nearest free row above or
+// below, tied to the box by a leader line. Busy scenes stack boxes tightly, and a label hidden
+// under another one names the wrong object.
 void draw_boxes(ImDrawList& dl, const SheetRect& picture, const SheetTexture& tex,
                 const std::vector<SheetBox>& boxes) {
   const float sx = picture.width() / static_cast<float>(tex.width);
@@ -75,6 +88,11 @@ void draw_boxes(ImDrawList& dl, const SheetRect& picture, const SheetTexture& te
   };
   // Boxes partly outside the image stay inside its panel.
   dl.PushClipRect(picture.min, picture.max, true);
+  struct Outline {
+    ImVec2 lo, hi;
+    const SheetBox* box;
+  };
+  std::vector<Outline> outlines;
   std::vector<ImVec2> points;
   for (const SheetBox& box : boxes) {
     points.clear();
@@ -87,21 +105,55 @@ void draw_boxes(ImDrawList& dl, const SheetRect& picture, const SheetTexture& te
       for (cv::Point2f p : box.polygon) points.push_back(to_sheet(p));
     }
     if (points.size() < 2) continue;
-    const ImU32 colour = box_source_colour(box.source);
-    dl.AddPolyline(points.data(), static_cast<int>(points.size()), colour, ImDrawFlags_Closed,
-                   kBoxThickness);
-    if (box.label.empty()) continue;
-    ImVec2 lo = points[0];
-    for (const ImVec2& p : points) lo = ImVec2(std::min(lo.x, p.x), std::min(lo.y, p.y));
-    const ImVec2 text = ImGui::CalcTextSize(box.label.c_str());
-    const ImVec2 pad(3, 1);
-    const float tab_h = text.y + 2 * pad.y;
-    // The label sits on the box's top edge, inside the picture when the box touches its top.
-    ImVec2 tab(std::max(lo.x, picture.min.x), std::max(lo.y - tab_h, picture.min.y));
-    tab.x = std::min(tab.x, std::max(picture.min.x, picture.max.x - text.x - 2 * pad.x));
-    tab = ImVec2(std::floor(tab.x), std::floor(tab.y));
-    dl.AddRectFilled(tab, ImVec2(tab.x + text.x + 2 * pad.x, tab.y + tab_h), colour);
-    dl.AddText(ImVec2(tab.x + pad.x, tab.y + pad.y), label_text_colour(colour), box.label.c_str());
+    dl.AddPolyline(points.data(), static_cast<int>(points.size()), box_source_colour(box.source),
+                   ImDrawFlags_Closed, kBoxThickness);
+    ImVec2 lo = points[0], hi = points[0];
+    for (const ImVec2& p : points) {
+      lo = ImVec2(std::min(lo.x, p.x), std::min(lo.y, p.y));
+      hi = ImVec2(std::max(hi.x, p.x), std::max(hi.y, p.y));
+    }
+    if (!box.label.empty()) outlines.push_back({lo, hi, &box});
+  }
+  std::vector<PlacedRect> placed;
+  const ImVec2 pad(3, 1);
+  for (const Outline& o : outlines) {
+    const ImU32 colour = box_source_colour(o.box->source);
+    const char* label = o.box->label.c_str();
+    const ImVec2 text = ImGui::CalcTextSize(label);
+    const float tab_w = text.x + 2 * pad.x, tab_h = text.y + 2 * pad.y;
+    auto at = [&](float x, float y) {
+      x = std::clamp(x, picture.min.x, std::max(picture.min.x, picture.max.x - tab_w));
+      y = std::clamp(y, picture.min.y, std::max(picture.min.y, picture.max.y - tab_h));
+      return PlacedRect{ImVec2(std::floor(x), std::floor(y)), ImVec2(std::floor(x) + tab_w, std::floor(y) + tab_h)};
+    };
+    auto is_free = [&](const PlacedRect& r) {
+      return std::none_of(placed.begin(), placed.end(), [&](const PlacedRect& p) { return p.overlaps(r); });
+    };
+    const PlacedRect candidates[] = {at(o.lo.x, o.lo.y - tab_h), at(o.hi.x - tab_w, o.lo.y - tab_h),
+                                     at(o.lo.x, o.hi.y), at(o.lo.x, o.lo.y)};
+    std::optional<PlacedRect> chosen;
+    for (const PlacedRect& c : candidates)
+      if (is_free(c)) {
+        chosen = c;
+        break;
+      }
+    bool leader = false;
+    for (int step = 1; !chosen && step < 40; ++step) {
+      const float dy = tab_h * static_cast<float>((step + 1) / 2) * (step % 2 ? -1.0f : 1.0f);
+      const PlacedRect c = at(o.lo.x, o.lo.y - tab_h + dy);
+      if (is_free(c)) {
+        chosen = c;
+        leader = true;
+      }
+    }
+    const PlacedRect tab = chosen.value_or(candidates[0]);
+    placed.push_back(tab);
+    if (leader) {
+      const ImVec2 from(tab.min.x + 1, tab.max.y < o.lo.y ? tab.max.y : tab.min.y);
+      dl.AddLine(from, o.lo, colour, 1.0f);
+    }
+    dl.AddRectFilled(tab.min, tab.max, colour);
+    dl.AddText(ImVec2(tab.min.x + pad.x, tab.min.y + pad.y), label_text_colour(colour), label);
   }
   dl.PopClipRect();
 }
@@ -110,16 +162,32 @@ void fill(ImDrawList& dl, float x0, float y0, float x1, float y1, ImU32 colour) 
   if (x1 > x0 && y1 > y0) dl.AddRectFilled(ImVec2(x0, y0), ImVec2(x1, y1), colour);
 }
 
+// A labelled placeholder where a picture is missing or unreadable: it must read as "no image",
+// never as a grey picture, and say which file.
+void draw_placeholder(ImDrawList& dl, const SheetRect& area, const char* side, const SheetImage& image,
+                      const SheetTextures& t) {
+  fill(dl, area.min.x, area.min.y, area.max.x, area.max.y, kPanelBg);
+  dl.AddRect(ImVec2(area.min.x + 1, area.min.y + 1), ImVec2(area.max.x - 1, area.max.y - 1), kFailRed, 0, 0, 2);
+  const bool unreadable = image.problem.rfind("unreadable", 0) == 0;
+  const std::string title = std::string(side) + (unreadable ? " IMAGE UNREADABLE" : " IMAGE MISSING");
+  ImFont* bold = t.bold ? t.bold : ImGui::GetFont();
+  const float wrap = std::max(40.0f, area.width() - 24);
+  const ImVec2 ts = bold->CalcTextSizeA(bold->FontSize, FLT_MAX, 0, title.c_str());
+  const ImVec2 ps = ImGui::GetFont()->CalcTextSizeA(ImGui::GetFontSize(), FLT_MAX, wrap, image.problem.c_str());
+  const float top = std::floor(area.min.y + (area.height() - ts.y - 6 - ps.y) / 2);
+  dl.AddText(bold, bold->FontSize, ImVec2(std::floor(area.min.x + (area.width() - ts.x) / 2), top), kFailRed,
+             title.c_str());
+  if (!image.problem.empty())
+    dl.AddText(ImGui::GetFont(), ImGui::GetFontSize(), ImVec2(area.min.x + 12, top + ts.y + 6), kMuted,
+               image.problem.c_str(), nullptr, wrap);
+}
+
 // Covers `area` exactly once: the picture and the letterbox bars around it, never one over the
 // other (the software rasteriser pays for every covered pixel; see fill_background).
-void draw_image_panel(ImDrawList& dl, const SheetRect& area, const SheetTexture& tex,
-                      const std::vector<SheetBox>& boxes, const char* missing_text) {
+void draw_image_panel(ImDrawList& dl, const SheetRect& area, const SheetTexture& tex, const SheetImage& image,
+                      const char* side, const SheetTextures& t) {
   if (tex.id == nullptr || tex.width <= 0 || tex.height <= 0) {
-    fill(dl, area.min.x, area.min.y, area.max.x, area.max.y, kPanelBg);
-    const ImVec2 t = ImGui::CalcTextSize(missing_text);
-    const ImVec2 at(std::floor(area.min.x + (area.width() - t.x) / 2),
-                    std::floor(area.min.y + (area.height() - t.y) / 2));
-    dl.AddText(at, kMuted, missing_text);
+    draw_placeholder(dl, area, side, image, t);
     return;
   }
   const SheetRect p = letterbox(area, tex.width, tex.height);
@@ -128,7 +196,7 @@ void draw_image_panel(ImDrawList& dl, const SheetRect& area, const SheetTexture&
   fill(dl, area.min.x, p.min.y, p.min.x, p.max.y, kPanelBg);
   fill(dl, p.max.x, p.min.y, area.max.x, p.max.y, kPanelBg);
   dl.AddImage(tex.id, p.min, p.max);
-  draw_boxes(dl, p, tex, boxes);
+  draw_boxes(dl, p, tex, image.boxes);
 }
 
 // The window background everywhere but the two image panels, which paint themselves. Drawing
@@ -150,7 +218,7 @@ void draw_caption(const SheetRect& r, const char* name, const SheetImage& image)
   ImGui::TextUnformatted(name);
   char size[48];
   if (image.bgr.empty())
-    std::snprintf(size, sizeof size, "missing");
+    std::snprintf(size, sizeof size, "%s", image.problem.rfind("unreadable", 0) == 0 ? "unreadable" : "missing");
   else
     std::snprintf(size, sizeof size, "%d x %d", image.bgr.cols, image.bgr.rows);
   ImGui::SameLine();
@@ -194,9 +262,18 @@ void draw_title(const SheetData& d, const SheetTextures& t, const SheetRect& r) 
   dl.AddLine(ImVec2(r.min.x, r.max.y - 0.5f), ImVec2(r.max.x, r.max.y - 0.5f), kRule);
 }
 
-void draw_text_panel(const SheetData& d, const SheetTextures& t, const SheetRect& r) {
+ImGuiWindowFlags panel_flags(const SheetDrawOptions& o) {
+  // Offscreen, a scrollbar would only narrow the text; the sheet grows instead.
+  return o.scroll_panels ? ImGuiWindowFlags_None : ImGuiWindowFlags_NoScrollbar | ImGuiWindowFlags_NoScrollWithMouse;
+}
+
+// The height of what the current child window holds (its cursor sits below the last item).
+float content_height() { return ImGui::GetCursorPosY(); }  // scroll included
+
+void draw_text_panel(const SheetData& d, const SheetTextures& t, const SheetRect& r, const SheetDrawOptions& o,
+                     float& measured) {
   ImGui::SetCursorScreenPos(r.min);
-  ImGui::BeginChild("##sheet_text", ImVec2(r.width(), r.height()), false);
+  ImGui::BeginChild("##sheet_text", ImVec2(r.width(), r.height()), false, panel_flags(o));
   bool first = true;
   for (const SheetTextBlock& block : d.text) {
     if (!first) ImGui::Spacing();
@@ -204,6 +281,7 @@ void draw_text_panel(const SheetData& d, const SheetTextures& t, const SheetRect
     if (!block.heading.empty()) heading(t, block.heading);
     if (!block.body.empty()) text_wrapped(block.body);
   }
+  measured = content_height();
   ImGui::EndChild();
 }
 
@@ -245,42 +323,76 @@ void draw_checks(const SheetData& d, const SheetTextures& t) {
   }
 }
 
+constexpr ImU32 kQueriedRow = rgb(255, 240, 170);
+
+std::string distance_text(double m) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.1f", m);
+  return buf;
+}
+
+// Every row, the queried objects first on a highlighted band. Columns are as wide as their
+// widest cell, so no value is cut or wrapped (the minimum sheet width leaves room for them).
 void draw_objects(const SheetData& d, const SheetTextures& t) {
-  heading(t, "Object catalog");
-  constexpr ImGuiTableFlags flags =
-      ImGuiTableFlags_BordersInnerH | ImGuiTableFlags_RowBg | ImGuiTableFlags_NoSavedSettings;
-  if (!ImGui::BeginTable("##objects", 6, flags)) return;
-  const struct {
-    const char* name;
-    float weight;
-  } columns[] = {{"id", 1.4f},       {"category", 1.2f}, {"dist m", 0.8f},
-                 {"position", 1.1f}, {"source", 1.1f},   {"motion", 1.4f}};
-  for (const auto& c : columns)
-    ImGui::TableSetupColumn(c.name, ImGuiTableColumnFlags_WidthStretch, c.weight);
+  size_t queried = 0;
+  for (const SheetObjectRow& o : d.objects) queried += o.queried;
+  char title[96];
+  if (queried)
+    std::snprintf(title, sizeof title, "Object catalog (%zu objects; the %zu queried first, highlighted)",
+                  d.objects.size(), queried);
+  else
+    std::snprintf(title, sizeof title, "Object catalog (%zu objects)", d.objects.size());
+  heading(t, title);
+  std::vector<const SheetObjectRow*> rows;
+  for (const SheetObjectRow& o : d.objects)
+    if (o.queried) rows.push_back(&o);
+  for (const SheetObjectRow& o : d.objects)
+    if (!o.queried) rows.push_back(&o);
+
+  constexpr int kColumns = 6;
+  const char* names[kColumns] = {"id", "category", "dist m", "position", "source", "motion"};
+  float widths[kColumns];
+  for (int c = 0; c < kColumns; ++c) widths[c] = ImGui::CalcTextSize(names[c]).x;
+  ImFont* bold = t.bold ? t.bold : ImGui::GetFont();
+  for (const SheetObjectRow* o : rows) {
+    const float id_w = o->queried ? bold->CalcTextSizeA(bold->FontSize, FLT_MAX, 0, o->id.c_str()).x
+                                  : ImGui::CalcTextSize(o->id.c_str()).x;
+    const std::string cells[kColumns] = {"",          o->category, distance_text(o->distance_m),
+                                         o->position, box_source_name(o->source), o->motion};
+    widths[0] = std::max(widths[0], id_w);
+    for (int c = 1; c < kColumns; ++c) widths[c] = std::max(widths[c], ImGui::CalcTextSize(cells[c].c_str()).x);
+  }
+  constexpr ImGuiTableFlags flags = ImGuiTableFlags_BordersInnerH | ImGuiTableFlags_RowBg |
+                                    ImGuiTableFlags_NoSavedSettings | ImGuiTableFlags_SizingFixedFit;
+  if (!ImGui::BeginTable("##objects", kColumns, flags)) return;
+  for (int c = 0; c < kColumns; ++c)
+    ImGui::TableSetupColumn(names[c], ImGuiTableColumnFlags_WidthFixed, std::ceil(widths[c]) + 4);
   ImGui::TableHeadersRow();
-  for (const SheetObjectRow& o : d.objects) {
+  for (const SheetObjectRow* o : rows) {
     ImGui::TableNextRow();
+    if (o->queried) ImGui::TableSetBgColor(ImGuiTableBgTarget_RowBg1, kQueriedRow);
     ImGui::TableNextColumn();
-    ImGui::TextUnformatted(o.id.c_str());
+    if (o->queried) push_font(t.bold);
+    ImGui::TextUnformatted(o->id.c_str());
+    if (o->queried) ImGui::PopFont();
     ImGui::TableNextColumn();
-    ImGui::TextUnformatted(o.category.c_str());
+    ImGui::TextUnformatted(o->category.c_str());
     ImGui::TableNextColumn();
-    char distance[32];
-    std::snprintf(distance, sizeof distance, "%.1f", o.distance_m);
-    ImGui::TextUnformatted(distance);
+    ImGui::TextUnformatted(distance_text(o->distance_m).c_str());
     ImGui::TableNextColumn();
-    ImGui::TextUnformatted(o.position.c_str());
+    ImGui::TextUnformatted(o->position.c_str());
     ImGui::TableNextColumn();
-    text_coloured(box_source_colour(o.source), box_source_name(o.source));
+    text_coloured(box_source_colour(o->source), box_source_name(o->source));
     ImGui::TableNextColumn();
-    ImGui::TextUnformatted(o.motion.c_str());
+    ImGui::TextUnformatted(o->motion.c_str());
   }
   ImGui::EndTable();
 }
 
-void draw_details_panel(const SheetData& d, const SheetTextures& t, const SheetRect& r) {
+void draw_details_panel(const SheetData& d, const SheetTextures& t, const SheetRect& r, const SheetDrawOptions& o,
+                        float& measured) {
   ImGui::SetCursorScreenPos(r.min);
-  ImGui::BeginChild("##sheet_details", ImVec2(r.width(), r.height()), false);
+  ImGui::BeginChild("##sheet_details", ImVec2(r.width(), r.height()), false, panel_flags(o));
   // Sections appear only when they have content, so an empty sheet has an empty panel.
   bool first = true;
   auto section = [&](bool present, void (*draw)(const SheetData&, const SheetTextures&)) {
@@ -292,6 +404,7 @@ void draw_details_panel(const SheetData& d, const SheetTextures& t, const SheetR
   section(!d.fields.empty(), draw_fields);
   section(!d.checks.empty(), draw_checks);
   section(!d.objects.empty(), draw_objects);
+  measured = content_height();
   ImGui::EndChild();
 }
 
@@ -315,8 +428,9 @@ ImU32 box_source_colour(BoxSource s) {
   return kBothGreen;
 }
 
-SheetLayout sheet_layout(ImVec2 size) {
+SheetLayout sheet_layout(ImVec2 size, float page_height) {
   const float w = std::floor(size.x), h = std::floor(size.y);
+  const float page_h = page_height > 0 ? std::floor(page_height) : h;
   SheetLayout L;
   L.title = {{0, 0}, {w, kTitleH}};
   L.footer = {{0, h - kFooterH}, {w, h}};
@@ -325,7 +439,7 @@ SheetLayout sheet_layout(ImVec2 size) {
   const float image_y = caption_y + kCaptionH;
   // 16:9 panels (both SPD cameras are 1920x1080), but never more than 55 % of the height so
   // the annotation keeps room on short sheets.
-  const float panel_h = std::floor(std::min(panel_w * 9 / 16, h * 0.55f));
+  const float panel_h = std::floor(std::min(panel_w * 9 / 16, page_h * 0.55f));
   const float left = kMargin, right = w - kMargin - panel_w;
   L.ego_caption = {{left, caption_y}, {left + panel_w, image_y}};
   L.roadside_caption = {{right, caption_y}, {right + panel_w, image_y}};
@@ -336,6 +450,19 @@ SheetLayout sheet_layout(ImVec2 size) {
   L.text_panel = {{left, text_y}, {left + panel_w, text_bottom}};
   L.details_panel = {{right, text_y}, {right + panel_w, text_bottom}};
   return L;
+}
+
+std::string sheet_size_problem(int width, int height) {
+  if (width >= kMinSheetWidth && height >= kMinSheetHeight) return "";
+  return "a sheet of " + std::to_string(width) + "x" + std::to_string(height) +
+         " pixels is too small to read: every catalog column and text line needs at least " +
+         std::to_string(kMinSheetWidth) + "x" + std::to_string(kMinSheetHeight);
+}
+
+float sheet_height_for(ImVec2 page, const SheetContentHeights& content) {
+  const SheetLayout L = sheet_layout(page);
+  const float overflow = std::max(content.text, content.details) - L.text_panel.height();
+  return std::floor(page.y) + std::max(0.0f, std::ceil(overflow));
 }
 
 SheetRect letterbox(const SheetRect& area, int image_width, int image_height) {
@@ -380,8 +507,9 @@ ImFont* add_sheet_fonts(ImFontAtlas& atlas) {
   return atlas.AddFontFromFileTTF(bold, 16.0f, nullptr, ranges);
 }
 
-void draw_sheet(const SheetData& data, const SheetTextures& textures, ImVec2 size) {
-  const SheetLayout L = sheet_layout(size);
+void draw_sheet(const SheetData& data, const SheetTextures& textures, ImVec2 size, const SheetDrawOptions& options,
+                SheetContentHeights* measured) {
+  const SheetLayout L = sheet_layout(size, options.page_height);
   ImGui::SetNextWindowPos(ImVec2(0, 0));
   ImGui::SetNextWindowSize(size);
   constexpr ImGuiWindowFlags flags =
@@ -397,11 +525,12 @@ void draw_sheet(const SheetData& data, const SheetTextures& textures, ImVec2 siz
   draw_title(data, textures, L.title);
   draw_caption(L.ego_caption, "Ego view (vehicle camera)", data.ego);
   draw_caption(L.roadside_caption, "Roadside view (infrastructure camera)", data.roadside);
-  draw_image_panel(dl, L.ego_area, textures.ego, data.ego.boxes, "ego image missing");
-  draw_image_panel(dl, L.roadside_area, textures.roadside, data.roadside.boxes,
-                   "roadside image missing");
-  draw_text_panel(data, textures, L.text_panel);
-  draw_details_panel(data, textures, L.details_panel);
+  draw_image_panel(dl, L.ego_area, textures.ego, data.ego, "EGO", textures);
+  draw_image_panel(dl, L.roadside_area, textures.roadside, data.roadside, "ROADSIDE", textures);
+  SheetContentHeights heights;
+  draw_text_panel(data, textures, L.text_panel, options, heights.text);
+  draw_details_panel(data, textures, L.details_panel, options, heights.details);
+  if (measured) *measured = heights;
 
   dl.AddLine(ImVec2(L.footer.min.x, L.footer.min.y + 0.5f),
              ImVec2(L.footer.max.x, L.footer.min.y + 0.5f), kRule);

@@ -29,6 +29,9 @@ struct SheetBox {
 
 struct SheetImage {
   cv::Mat bgr;  // decoded 8-bit BGR; empty draws the "image missing" placeholder
+  // Why there is no picture ("missing: PATH", "unreadable: PATH (truncated JPEG)"), written on
+  // the placeholder; empty with an empty bgr says just "image missing".
+  std::string problem;
   // Names the image's content (a path, a hash) so a host can upload it once for all the sheets
   // that show it; empty means "do not cache".
   std::string key;
@@ -57,6 +60,7 @@ struct SheetObjectRow {
   std::string position;  // position bin: front, front_left, ...
   BoxSource source = BoxSource::Both;
   std::string motion;
+  bool queried = false;  // the item refers to it: listed first and highlighted
 };
 
 struct SheetData {
@@ -101,7 +105,30 @@ struct SheetLayout {
   SheetRect details_panel;            // fields, checks, catalog (below the roadside panel)
   SheetRect footer;
 };
-SheetLayout sheet_layout(ImVec2 size);
+// `page_height` (0: size.y) sizes the image panels; a sheet grown taller than its page keeps
+// the page's images and gives the extra height to the text and details panels.
+SheetLayout sheet_layout(ImVec2 size, float page_height = 0);
+
+// The smallest sheet (and review window) on which every column and label stays readable; the
+// offscreen run and the window refuse anything smaller with sheet_size_problem's message.
+inline constexpr int kMinSheetWidth = 1280, kMinSheetHeight = 720;
+std::string sheet_size_problem(int width, int height);  // "" when the size is readable
+
+// How draw_sheet treats content taller than its panel.
+struct SheetDrawOptions {
+  float page_height = 0;  // see sheet_layout
+  // The window: the text and details panels scroll (with a scrollbar) when their content is
+  // taller. Offscreen sheets instead grow to fit (sheet_height_for).
+  bool scroll_panels = false;
+};
+
+// The height the content of the two text panels took in the last draw_sheet.
+struct SheetContentHeights {
+  float text = 0, details = 0;
+};
+
+// The sheet height at which nothing is cut off: the page, grown by the taller panel's overflow.
+float sheet_height_for(ImVec2 page, const SheetContentHeights& content);
 
 // The largest rectangle of the image's aspect centred in `area`, on whole pixels (so a texture
 // of exactly that size is sampled one texel per pixel).
@@ -116,6 +143,8 @@ void apply_sheet_style(ImGuiStyle& style);
 ImFont* add_sheet_fonts(ImFontAtlas& atlas);
 
 // Draws the sheet into the current ImGui frame as one undecorated window covering (0,0)-size.
-void draw_sheet(const SheetData& data, const SheetTextures& textures, ImVec2 size);
+// `measured` (optional) receives the content heights of the text and details panels.
+void draw_sheet(const SheetData& data, const SheetTextures& textures, ImVec2 size,
+                const SheetDrawOptions& options = {}, SheetContentHeights* measured = nullptr);
 
 }  // namespace covlm::review

@@ -87,15 +87,53 @@ std::map<std::string, cv::Rect2f> read_label_boxes(const fs::path& file, std::ve
   return out;
 }
 
-cv::Mat decode_image(const fs::path& file, std::vector<std::string>& problems, uint64_t& decoded) {
+// A JPEG ends with the EOI marker (FF D9); entropy-coded data never holds FF D9, so its absence
+// near the end means the file was cut off. libjpeg decodes such a file anyway, grey from the cut
+// on, and only warns ("Premature end of JPEG file") without naming it.
+bool truncated_jpeg(const std::vector<uchar>& bytes) {
+  if (bytes.size() < 4 || bytes[0] != 0xFF || bytes[1] != 0xD8) return false;
+  const size_t from = bytes.size() > 256 ? bytes.size() - 256 : 2;
+  for (size_t i = bytes.size() - 1; i > from; --i)
+    if (bytes[i - 1] == 0xFF && bytes[i] == 0xD9) return false;
+  return true;
+}
+
+// `problem` says why there is no picture: "missing: PATH" or "unreadable: PATH (why)".
+cv::Mat decode_image(const fs::path& file, std::string& problem, uint64_t& decoded) {
   std::error_code ec;
-  if (!fs::exists(file, ec)) {
-    problems.push_back("no image " + file.string());
+  if (!fs::is_regular_file(file, ec)) {
+    problem = "missing: " + file.string();
+    return {};
+  }
+  std::vector<uchar> bytes;
+  {
+    std::ifstream in(file, std::ios::binary);
+    bytes.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+    if (!in.good() && !in.eof()) {
+      problem = "unreadable: " + file.string() + " (read error)";
+      return {};
+    }
+  }
+  if (bytes.empty()) {
+    problem = "unreadable: " + file.string() + " (empty file)";
+    return {};
+  }
+  if (truncated_jpeg(bytes)) {
+    problem = "unreadable: " + file.string() + " (truncated JPEG: no end-of-image marker)";
+    return {};
+  }
+  cv::Mat m;
+  try {
+    m = cv::imdecode(bytes, cv::IMREAD_COLOR);
+  } catch (const cv::Exception& e) {
+    problem = "unreadable: " + file.string() + " (" + e.what() + ")";
+    return {};
+  }
+  if (m.empty()) {
+    problem = "unreadable: " + file.string() + " (not a decodable image)";
     return {};
   }
   ++decoded;
-  cv::Mat m = cv::imread(file.string(), cv::IMREAD_COLOR);
-  if (m.empty()) problems.push_back("cannot decode " + file.string());
   return m;
 }
 
@@ -205,11 +243,21 @@ void fill_frame_parts(SheetData& d, const FrameSheetInputs& in, bool raw) {
   d.ego.key = views ? in.ego_key + "#annotated" : in.ego_key;
   d.roadside.bgr = views && !in.roadside_view.empty() ? in.roadside_view : in.roadside;
   d.roadside.key = views && !in.roadside_view.empty() ? in.roadside_key + "#annotated" : in.roadside_key;
+  d.ego.problem = in.ego_problem;
+  d.roadside.problem = in.roadside_problem;
   for (const auto& o : in.context->catalog) {
     const auto source = box_source(o.record->source);
     d.objects.push_back({o.id, o.record->category, o.record->distance_m, o.record->position_bin,
                          source.value_or(BoxSource::Both), std::string(motion_state_name(o.record->motion))});
   }
+}
+
+// The objects the item refers to, highlighted and listed first in the catalog; an L2
+// description refers to every object, which would highlight nothing, so none are marked.
+void mark_queried(SheetData& d, const std::vector<std::string>& ids) {
+  if (ids.size() >= d.objects.size()) return;
+  const std::set<std::string> wanted(ids.begin(), ids.end());
+  for (auto& o : d.objects) o.queried = wanted.count(o.id) > 0;
 }
 
 std::string joined(const std::vector<std::string>& parts, const char* sep) {
@@ -431,18 +479,25 @@ const FrameSheetInputs& FrameSheetCache::frame(db::WorkDb& db, const fs::path& s
   auto in = std::make_unique<FrameSheetInputs>();
   in->context = load_frame_context(db, fr);
   const fs::path ego = spd_root / fr.ego_image;
-  in->ego = decode_image(ego, in->problems, images_decoded_);
+  in->ego = decode_image(ego, in->ego_problem, images_decoded_);
   in->ego_key = ego.string();
   in->ego_boxes = read_label_boxes(spd_root / "vehicle-side" / "label" / "lidar" / (fr.vehicle_frame + ".json"),
                                    in->problems);
   if (fr.roadside_present && !fr.infra_image.empty()) {
     const fs::path road = spd_root / fr.infra_image;
-    in->roadside = decode_image(road, in->problems, images_decoded_);
+    in->roadside = decode_image(road, in->roadside_problem, images_decoded_);
     in->roadside_key = road.string();
     in->roadside_boxes = read_label_boxes(
         spd_root / "infrastructure-side" / "label" / "virtuallidar" / (fr.infra_frame + ".json"), in->problems);
   } else {
     in->problems.push_back("the pair has no roadside frame");
+  }
+  for (const std::string* p : {&in->ego_problem, &in->roadside_problem}) {
+    if (p->empty()) continue;
+    in->problems.push_back(*p);
+    if (!bad_seen_.insert(*p).second) continue;
+    bad_images_.push_back(*p);
+    if (log_) std::fprintf(log_, "image %s\n", p->c_str());
   }
   add_annotated_views(*in, spd_root, fr, rules());
   ++frames_loaded_;
@@ -547,6 +602,7 @@ SheetData sheet_for_item(FrameSheetCache& cache, db::WorkDb& db, const fs::path&
     add_checks(d, *v);
   }
   for (const auto& p : in.problems) d.fields.push_back({"missing input", p});
+  mark_queried(d, ids);
   add_boxes(d, in, ids, cache.raw_images());
   return d;
 }
@@ -608,6 +664,7 @@ SheetData sheet_for_frame(FrameSheetCache& cache, db::WorkDb& db, const fs::path
   d.layer = "L3, " + std::to_string(records) + " QA records";
   d.status = joined(counts, ", ");
   for (const auto& p : in.problems) d.fields.push_back({"missing input", p});
+  mark_queried(d, ids.ids);
   add_boxes(d, in, ids.ids, cache.raw_images());
   return d;
 }
@@ -624,6 +681,7 @@ SheetsReport render_review_sheets(const SheetsOptions& o) {
   std::error_code ec;
   if (!fs::is_regular_file(o.work_db, ec)) throw std::runtime_error("no work database at " + o.work_db.string());
   if (o.out.empty()) throw std::runtime_error("no output folder given");
+  if (const std::string p = sheet_size_problem(o.width, o.height); !p.empty()) throw std::invalid_argument(p);
   // Only reads: opened read-only, so a read-only database (or folder) can be rendered.
   db::WorkDb db(o.work_db, db::Connection::ReadOnly{});
   const fs::path root = o.spd_root.empty() ? recorded_spd_root(db) : o.spd_root;
@@ -645,6 +703,7 @@ SheetsReport render_review_sheets(const SheetsOptions& o) {
   AtomicPngWriter writer(o.png_threads);
   FrameSheetCache cache(2);
   cache.show_raw_images(o.raw_images);
+  cache.set_log(o.log);
   SheetsReport rep;
   std::set<std::string> frames;
 
@@ -685,11 +744,12 @@ SheetsReport render_review_sheets(const SheetsOptions& o) {
   rep.sheets = writer.written();
   rep.frames = static_cast<int64_t>(frames.size());
   rep.images_decoded = static_cast<int64_t>(cache.images_decoded());
+  rep.bad_images = cache.bad_images();
   rep.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
   if (o.log)
-    std::fprintf(o.log, "sheets: %lld written to %s (%lld frames, %lld images decoded) in %.1f s\n",
+    std::fprintf(o.log, "sheets: %lld written to %s (%lld frames, %lld images decoded, %zu missing or unreadable) in %.1f s\n",
                  static_cast<long long>(rep.sheets), o.out.string().c_str(), static_cast<long long>(rep.frames),
-                 static_cast<long long>(rep.images_decoded), rep.seconds);
+                 static_cast<long long>(rep.images_decoded), rep.bad_images.size(), rep.seconds);
   return rep;
 }
 

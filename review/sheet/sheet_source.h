@@ -6,11 +6,13 @@
 #pragma once
 
 #include <cstdint>
+#include <cstdio>
 #include <filesystem>
 #include <list>
 #include <map>
 #include <memory>
 #include <optional>
+#include <set>
 #include <string>
 #include <vector>
 
@@ -37,6 +39,9 @@ struct FrameSheetInputs {
   std::string ego_key, roadside_key;           // texture-cache keys: the image paths
   std::map<std::string, cv::Rect2f> ego_boxes, roadside_boxes;  // label token -> 2d_box
   std::vector<std::string> problems;           // files that could not be read, for the sheet
+  // Why a picture is absent: "missing: PATH" or "unreadable: PATH (why)"; empty when decoded or
+  // when the pair has no roadside frame at all.
+  std::string ego_problem, roadside_problem;
 };
 
 // A small least-recently-used cache of FrameSheetInputs, keyed by sample id. Items arrive grouped
@@ -60,6 +65,10 @@ class FrameSheetCache {
 
   uint64_t images_decoded() const { return images_decoded_; }  // image files decoded
   uint64_t frames_loaded() const { return frames_loaded_; }    // cache misses
+  // Pictures a frame should have that are missing or cannot be decoded (a truncated JPEG
+  // counts: it decodes to a partly grey picture), each named once; on `log` as they are met.
+  const std::vector<std::string>& bad_images() const { return bad_images_; }
+  void set_log(FILE* log) { log_ = log; }
   void clear();
 
  private:
@@ -70,6 +79,9 @@ class FrameSheetCache {
   std::optional<std::optional<Rules>> rules_;  // outer: tried; inner: loaded
   uint64_t images_decoded_ = 0, frames_loaded_ = 0;
   bool raw_images_ = false;
+  std::vector<std::string> bad_images_;
+  std::set<std::string> bad_seen_;
+  FILE* log_ = nullptr;
 };
 
 // The sheet of one item. `status` is the item's review status line as item_statuses gives it;
@@ -104,13 +116,17 @@ struct SheetsOptions {
   // Per-frame sheets hold 16 records: drawn this tall (0: `height`) so the records fit.
   int frame_sheet_height = 2400;
   int png_threads = 2;  // PNG encoders beside the renderer (an encode costs about 2/3 of a render)
+  // Below sheet_size_problem's minimum the run is refused (std::invalid_argument).
   FILE* log = nullptr;  // one line per 100 sheets and a summary; nullptr for silence
 };
 
 struct SheetsReport {
   int64_t sheets = 0;          // PNG files written
   int64_t frames = 0;          // distinct frames the sheets came from
-  int64_t images_decoded = 0;  // image files decoded (at most two per frame)
+  int64_t images_decoded = 0;  // image files decoded into a whole picture (at most two per frame)
+  // Missing or undecodable pictures ("missing: PATH", "unreadable: PATH (why)"), drawn as
+  // placeholders; the CLI exits non-zero for them unless --allow-missing-images.
+  std::vector<std::string> bad_images;
   double seconds = 0;
 };
 

@@ -11,5 +11,6 @@ int RunExport(int argc, char** argv);
 int RunReview(int argc, char** argv);
 int RunAudit(int argc, char** argv);
 int RunEval(int argc, char** argv);
+int RunDrafts(int argc, char** argv);
 
 }  // namespace covlm::cli

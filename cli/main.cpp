@@ -30,6 +30,7 @@ constexpr Command kCommands[] = {
     {"review", covlm::cli::RunReview, "the human review: window, sheets, mark, import, status, merge, ..."},
     {"audit", covlm::cli::RunAudit, "the two-reviewer audit: sample, adjudicate, report"},
     {"eval", covlm::cli::RunEval, "score CDQA or CP predictions against a release"},
+    {"drafts", covlm::cli::RunDrafts, "drafting through batch files: export-batch, import-batch (vLLM run-batch, batch APIs)"},
 };
 
 void print_help() {

@@ -13,6 +13,7 @@
 #include <thread>
 
 #include "builder/frame/frame_context.h"
+#include "builder/drafts/batch_hooks.h"
 #include "builder/drafts/evaluate.h"
 #include "builder/drafts/offline.h"
 #include "builder/drafts/prompts.h"
@@ -167,10 +168,12 @@ struct Job {
 class Drafter {
  public:
   Drafter(const DraftOptions& o, const Inputs& in, db::WorkDb& db, DraftReport& report)
-      : o_(o), in_(in), db_(db), report_(report), http_(o.drafter == "http"),
-        progress_(o.log, "drafts", 0, o.progress_interval_s) {
+      : o_(o), in_(in), db_(db), report_(report), http_(o.drafter == "http"), batch_(o.batch),
+        online_(http_ && !batch_), progress_(o.log, "drafts", 0, o.progress_interval_s) {
     if (o.drafter != "http" && o.drafter != "offline")
       throw std::runtime_error("unknown drafter '" + o.drafter + "' (expected http or offline)");
+    if (batch_ && !http_) throw std::runtime_error("batch drafting shapes its requests as the http drafter does (drafter http)");
+    if (batch_ && o.refresh) throw std::runtime_error("batch drafting cannot --refresh: import the answers instead");
     if (o.max_attempts < 1) throw std::runtime_error("max attempts must be at least 1");
     // A bad client configuration (an extra body that sets "model", say) stops the run before
     // anything else; the client itself starts when there is something to draft.
@@ -220,7 +223,8 @@ class Drafter {
     }
     int64_t total = 0;
     for (size_t i = 0; i < frames.size(); ++i)
-      if (auto it = undrafted.find(frames[i].sample_id); it != undrafted.end()) {
+      if (auto it = undrafted.find(frames[i].sample_id);
+          it != undrafted.end() && (!batch_ || batch_->wants_frame(frames[i].sample_id))) {
         todo.emplace_back(i, std::move(it->second));
         total += static_cast<int64_t>(todo.back().second.size());
       }
@@ -230,7 +234,7 @@ class Drafter {
       progress_.finish();
       return;
     }
-    if (http_) start_client();
+    if (online_) start_client();
 
     std::unique_ptr<ImagePrefetcher> prefetch;
     if (http_) {
@@ -244,17 +248,20 @@ class Drafter {
       prefetch = std::make_unique<ImagePrefetcher>(cache_, std::move(paths), o_.image_pixel_budget, 16, threads);
     }
 
-    const size_t queue_target = http_ ? static_cast<size_t>(std::max(2 * o_.client.max_in_flight, 4)) : 1;
+    const size_t queue_target = online_ ? static_cast<size_t>(std::max(2 * o_.client.max_in_flight, 4)) : 1;
     size_t next = 0;
     while (true) {
       // A frame whose images are still being encoded waits, unless there is nothing else to do:
       // blocking here would stop the event loop with requests in flight.
-      while (next < todo.size() && !gave_up() && (!http_ || client_->pending() < queue_target) && !limit_reached() &&
-             (!prefetch || client_->pending() == 0 || prefetch->ready(next))) {
+      while (next < todo.size() && !gave_up() && in_flight() < queue_target && !limit_reached() &&
+             (!prefetch || in_flight() == 0 || prefetch->ready(next))) {
         activate(frames[todo[next].first], std::move(todo[next].second), prefetch ? prefetch->take(next) : FrameImages{});
         ++next;
+        // Batch mode never waits for a server: frames are done as soon as they are activated,
+        // and keeping them would hold every frame's images.
+        if (batch_ && frames_.size() > 64) retire_frames();
       }
-      if (!http_ || client_->pending() == 0) {
+      if (in_flight() == 0) {
         if (next >= todo.size() || limit_reached() || gave_up()) break;
         continue;
       }
@@ -273,6 +280,9 @@ class Drafter {
 
  private:
   bool limit_reached() const { return o_.limit > 0 && started_ >= o_.limit; }
+  size_t in_flight() const { return client_ ? client_->pending() : 0; }
+  // The HTTP drafter's configuration: the client's online, the options' in batch mode.
+  const vlm::ClientConfig& cfg() const { return client_ ? client_->config() : o_.client; }
   bool gave_up() const { return client_ && !client_->gave_up().empty(); }
 
   // Before anything is sent: every server answers and serves the model (the give-up bound
@@ -376,7 +386,7 @@ class Drafter {
       handle(std::move(job), r, /*store=*/false);
       return;
     }
-    const vlm::ClientConfig& c = client_->config();
+    const vlm::ClientConfig& c = cfg();
     const auto& lp = in_.prompts.layer(job->item.layer);
     job->prompt = prompt_for(*job);
     job->params = {{"temperature", c.temperature}, {"seed", c.seed}, {"max_tokens", job->max_tokens > 0 ? job->max_tokens : c.max_tokens},
@@ -406,8 +416,42 @@ class Drafter {
     req.schema_json = lp.schema.dump();
     req.schema_name = lp.schema_name;
     if (job->max_tokens > 0) req.max_tokens = job->max_tokens;
+    if (batch_) {
+      to_batch(std::move(job), req);
+      return;
+    }
     const vlm::Ticket t = client_->submit(std::move(req));
     in_flight_[t] = std::move(job);
+  }
+
+  // Batch mode: the body the client would POST; the batch output's answer to it, if there is
+  // one, is handled as the client's result would be, else the request is the next round's.
+  void to_batch(std::unique_ptr<Job> job, const vlm::Request& req) {
+    const vlm::Sampling sampling = vlm::sampling_for(cfg(), req);
+    const std::string body = vlm::build_chat_body(sampling, req);
+    drafts::PendingRequest p;
+    p.custom_id = drafts::batch_custom_id(job->item.item_id, job->attempt, job->key);
+    p.item_id = job->item.item_id;
+    p.layer = job->item.layer;
+    p.attempt = job->attempt;
+    p.request_key = job->key;
+    p.body = &body;
+    p.body_sha256 = sha256_hex(body);
+    if (std::optional<vlm::Result> r = batch_->answer(p)) {
+      r->sampling = sampling;
+      r->body_sha256 = p.body_sha256;
+      answered(std::move(job), std::move(*r));
+      return;
+    }
+    batch_->pending(p);
+    ++report_.batch_pending;
+    progress_.add(1, 0);
+    --job->fw->outstanding;
+    if (job->item.layer == "L2") {
+      report_.blocked += static_cast<int64_t>(job->fw->waiting.size());
+      progress_.add(static_cast<int64_t>(job->fw->waiting.size()), static_cast<int64_t>(job->fw->waiting.size()));
+      job->fw->waiting.clear();
+    }
   }
 
   void on_result(vlm::Result&& r) {
@@ -426,6 +470,11 @@ class Drafter {
       }
       return;
     }
+    answered(std::move(job), std::move(r));
+  }
+
+  // A request's final result from the client (or from a batch output line).
+  void answered(std::unique_ptr<Job> job, vlm::Result&& r) {
     ++report_.requests_sent;
     db::CachedResponse c;
     c.request_key = job->key;
@@ -496,7 +545,7 @@ class Drafter {
       v.draft_status = ev.passed() ? "passed" : "failed_checks";
       v.attempts = job->attempt;
       v.drafter = http_ ? "http" : "offline";
-      v.model = http_ ? client_->config().model : drafts::kOfflineModel;
+      v.model = http_ ? cfg().model : drafts::kOfflineModel;
       v.server_model = r.server_model;
       json params = job->params;
       if (r.status == "truncated") params["finish_reason"] = "length";
@@ -535,7 +584,7 @@ class Drafter {
       job->failures = ev.failures;
       ++job->attempt;
       if (grow) {
-        const int now = job->params.value("max_tokens", client_->config().max_tokens);
+        const int now = job->params.value("max_tokens", cfg().max_tokens);
         job->max_tokens = o_.max_tokens_after_cut > 0 ? std::max(o_.max_tokens_after_cut, now) : 2 * now;
         job->length_reask = true;
       }
@@ -583,6 +632,8 @@ class Drafter {
   db::WorkDb& db_;
   DraftReport& report_;
   bool http_;
+  drafts::BatchHooks* batch_;
+  bool online_;  // http over a client (not batch)
   Progress progress_;
   std::unique_ptr<vlm::VlmClient> client_;
   vlm::ImageCache cache_;

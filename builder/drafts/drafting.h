@@ -17,6 +17,10 @@
 
 #include "builder/vlm/client.h"
 
+namespace covlm::drafts {
+class BatchHooks;
+}
+
 namespace covlm {
 
 struct DraftOptions {
@@ -38,6 +42,9 @@ struct DraftOptions {
   int max_tokens_after_cut = 0;         // the one re-ask of an answer cut at max_tokens (0: twice max_tokens)
   double progress_interval_s = 10;      // a progress line this often when the log is not a terminal
   FILE* log = stderr;
+  // Set: no server; requests go to batch files and answers come from them (builder/drafts/
+  // batch_hooks.h, the http drafter's options shape the requests).
+  drafts::BatchHooks* batch = nullptr;
 };
 
 struct DraftReport {
@@ -53,6 +60,7 @@ struct DraftReport {
   int64_t reasks = 0;            // attempts after a failed check
   int64_t truncated_accepted = 0;  // finish_reason "length" with complete, schema-valid JSON: kept
   int64_t not_started = 0;       // items this run did not get to (it gave up)
+  int64_t batch_pending = 0;     // batch mode: requests without an answer in the batch output (the next round)
   std::string gave_up;           // why the run stopped early ("" when it did not): each server's last error
   size_t image_encodings = 0;
   double seconds = 0;

@@ -106,6 +106,16 @@ void init_curl_once() {
 }
 }  // namespace
 
+Sampling sampling_for(const ClientConfig& config, const Request& request) {
+  Sampling s;
+  s.model = config.model;
+  s.temperature = config.temperature;
+  s.seed = request.seed.value_or(config.seed);
+  s.max_tokens = request.max_tokens.value_or(config.max_tokens);
+  s.extra_body = config.extra_body;
+  return s;
+}
+
 const char* to_string(ResultStatus status) {
   switch (status) {
     case ResultStatus::Ok:
@@ -184,11 +194,7 @@ struct VlmClient::Impl {
     validate_request(request);
     auto job = std::make_unique<Job>();
     job->ticket = next_ticket++;
-    job->sampling.model = config.model;
-    job->sampling.temperature = config.temperature;
-    job->sampling.seed = request.seed.value_or(config.seed);
-    job->sampling.max_tokens = request.max_tokens.value_or(config.max_tokens);
-    job->sampling.extra_body = config.extra_body;
+    job->sampling = sampling_for(config, request);
     job->request = std::move(request);
     const Ticket ticket = job->ticket;
     {

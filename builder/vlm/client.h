@@ -56,6 +56,9 @@ struct EndpointStats {
   int in_flight = 0;
 };
 
+// The sampling a request is sent with: the configuration's, after the request's overrides.
+Sampling sampling_for(const ClientConfig& config, const Request& request);
+
 class VlmClient {
  public:
   // Validates the configuration and reads the key (std::invalid_argument / std::runtime_error).

@@ -1,0 +1,480 @@
+#include "builder/drafts/batch.h"
+
+#include <algorithm>
+#include <chrono>
+#include <fstream>
+#include <map>
+#include <optional>
+#include <set>
+#include <stdexcept>
+
+#include <nlohmann/json.hpp>
+
+#include "builder/drafts/batch_hooks.h"
+#include "builder/util/sha256.h"
+#include "builder/vlm/chat_reply.h"
+#include "covlm/version.h"
+#include "db/drafts_db.h"
+#include "db/request_cache.h"
+#include "db/work_db.h"
+
+namespace covlm::drafts {
+
+std::string batch_custom_id(const std::string& item_id, int attempt, const std::string& request_key) {
+  return item_id + "#" + std::to_string(attempt) + "#" + request_key;
+}
+
+namespace {
+
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+constexpr const char* kOptionsMeta = "batch_request_options";
+
+double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+// What shapes a request (and so its key): import-batch must walk with exactly these.
+json options_json(const DraftOptions& d) {
+  const vlm::ClientConfig& c = d.client;
+  return {{"model", c.model},
+          {"temperature", c.temperature},
+          {"seed", c.seed},
+          {"max_tokens", c.max_tokens},
+          {"extra_body", c.extra_body},
+          {"image_pixel_budget", d.image_pixel_budget},
+          {"max_attempts", d.max_attempts},
+          {"max_tokens_after_cut", d.max_tokens_after_cut},
+          {"layers", d.layers},
+          {"prompts_file", d.prompts_file.string()},
+          {"rules_file", d.rules_file.string()},
+          {"templates_dir", d.templates_dir.string()}};
+}
+
+std::string db_meta(const fs::path& work_db, const char* key) {
+  db::WorkDb db(work_db);
+  return db.meta(key).value_or("");
+}
+
+// ---- export ----------------------------------------------------------------------------------
+
+class ShardWriter : public BatchHooks {
+ public:
+  ShardWriter(fs::path dir, int64_t shard_size) : dir_(std::move(dir)), shard_size_(shard_size) {}
+
+  std::optional<vlm::Result> answer(const PendingRequest&) override { return std::nullopt; }
+
+  void pending(const PendingRequest& p) override {
+    if (!out_.is_open()) open();
+    // The body goes in as the client's bytes: re-serialising it could reorder or re-escape.
+    const std::string head = "{\"custom_id\":" + json(p.custom_id).dump() + ",\"method\":\"POST\",\"url\":\"" +
+                             kBatchUrl + "\",\"body\":";
+    out_ << head << *p.body << "}\n";
+    if (!out_) throw std::runtime_error(part_.string() + ": cannot write (disk full?)");
+    ++cur_.requests;
+    cur_.bytes += static_cast<int64_t>(head.size() + p.body->size() + 2);
+    requests_.push_back({{"custom_id", p.custom_id}, {"item_id", p.item_id}, {"layer", p.layer}, {"attempt", p.attempt},
+                         {"request_key", p.request_key}, {"body_sha256", p.body_sha256}, {"shard", cur_.file}});
+    ++by_layer_[p.layer];
+    if (cur_.requests >= shard_size_) close();
+  }
+
+  void close() {
+    if (!out_.is_open()) return;
+    out_.close();
+    if (out_.fail()) throw std::runtime_error(part_.string() + ": cannot write (disk full?)");
+    const fs::path final_path = dir_ / cur_.file;
+    fs::rename(part_, final_path);
+    cur_.sha256 = sha256_file_hex(final_path);
+    shards_.push_back(cur_);
+  }
+
+  const std::vector<BatchShard>& shards() const { return shards_; }
+  const json& requests() const { return requests_; }
+  int64_t count(const std::string& layer) const {
+    const auto it = by_layer_.find(layer);
+    return it == by_layer_.end() ? 0 : it->second;
+  }
+
+ private:
+  void open() {
+    char name[64];
+    std::snprintf(name, sizeof name, "requests-%05zu.jsonl", shards_.size() + 1);
+    cur_ = BatchShard{name, 0, 0, ""};
+    part_ = dir_ / (cur_.file + ".part");
+    out_.open(part_, std::ios::binary | std::ios::trunc);
+    if (!out_) throw std::runtime_error(part_.string() + ": cannot create");
+  }
+
+  fs::path dir_;
+  int64_t shard_size_;
+  std::ofstream out_;
+  fs::path part_;
+  BatchShard cur_;
+  std::vector<BatchShard> shards_;
+  json requests_ = json::array();
+  std::map<std::string, int64_t> by_layer_;
+};
+
+// ---- import ----------------------------------------------------------------------------------
+
+struct Answer {
+  std::string where;  // FILE:LINE
+  vlm::Result result;
+};
+
+bool is_error(const vlm::Result& r) {
+  return r.status != vlm::ResultStatus::Ok && r.status != vlm::ResultStatus::Truncated;
+}
+
+// One line of a batch output or error file, as the online client would have delivered the
+// answer: the OpenAI shape {custom_id, response: {status_code, body}, error}, the error-file
+// shape {custom_id, response: null, error: {code, message}}, and a response that is the bare
+// chat completion (some engines' output).
+enum class LineKind { Answer, Request, Malformed };
+
+LineKind parse_line(const std::string& text, const std::string& where, std::string& custom_id, vlm::Result& r,
+                    std::string& problem) {
+  const json line = json::parse(text, nullptr, /*allow_exceptions=*/false);
+  if (!line.is_object()) {
+    problem = "not a JSON object (a line cut off by an interrupted download?)";
+    return LineKind::Malformed;
+  }
+  const auto id = line.find("custom_id");
+  if (id == line.end() || !id->is_string() || id->get<std::string>().empty()) {
+    problem = "field 'custom_id' is missing or not a non-empty string";
+    return LineKind::Malformed;
+  }
+  custom_id = id->get<std::string>();
+  const auto response = line.find("response");
+  const auto error = line.find("error");
+  const bool has_response = response != line.end() && response->is_object();
+  const bool has_error = error != line.end() && error->is_object();
+  if (!has_response && !has_error) {
+    if (line.contains("body") && line.contains("method")) return LineKind::Request;
+    problem = "neither 'response' nor 'error' is an object";
+    return LineKind::Malformed;
+  }
+  r = vlm::Result{};
+  r.caller_id = custom_id;
+  r.attempts = 1;
+  r.endpoint = "batch";
+  if (!has_response) {
+    const json& e = *error;
+    const std::string code = e.contains("code") && e["code"].is_string() ? e["code"].get<std::string>() : "";
+    const std::string message = e.contains("message") && e["message"].is_string() ? e["message"].get<std::string>() : e.dump();
+    r.status = vlm::ResultStatus::TransportError;
+    r.raw_body = e.dump();
+    r.error = "batch error in " + where + (code.empty() ? "" : " (" + code + ")") + ": " + message;
+    return LineKind::Answer;
+  }
+  const json* body = nullptr;
+  long status = 200;
+  if (const auto b = response->find("body"); b != response->end()) {
+    const auto sc = response->find("status_code");
+    if (sc == response->end() || !sc->is_number_integer()) {
+      problem = "field 'response.status_code' is missing or not an integer";
+      return LineKind::Malformed;
+    }
+    status = sc->get<long>();
+    body = &*b;
+  } else {
+    body = &*response;  // the bare chat completion
+  }
+  r.http_code = status;
+  r.raw_body = body->is_string() ? body->get<std::string>() : body->dump();
+  if (status >= 200 && status < 300) {
+    vlm::ChatReply reply;
+    const std::string bad = vlm::parse_chat_reply(r.raw_body, reply);
+    if (!bad.empty()) {
+      r.status = vlm::ResultStatus::BadResponse;
+      r.error = "HTTP " + std::to_string(status) + " in " + where + ": " + bad;
+      return LineKind::Answer;
+    }
+    r.status = reply.finish_reason == "length" ? vlm::ResultStatus::Truncated : vlm::ResultStatus::Ok;
+    r.content = std::move(reply.content);
+    r.finish_reason = std::move(reply.finish_reason);
+    r.server_model = std::move(reply.model);
+    r.reasoning_content = std::move(reply.reasoning_content);
+    r.prompt_tokens = reply.prompt_tokens;
+    r.completion_tokens = reply.completion_tokens;
+    if (r.status == vlm::ResultStatus::Truncated) r.error = "finish_reason \"length\": the reply hit max_tokens";
+    return LineKind::Answer;
+  }
+  r.status = vlm::ResultStatus::HttpError;
+  r.error = "HTTP " + std::to_string(status) + " in " + where + ": " + vlm::parse_error_message(r.raw_body);
+  return LineKind::Answer;
+}
+
+class AnswerPool : public BatchHooks {
+ public:
+  explicit AnswerPool(const std::map<std::string, std::string>& sample_of_item) : sample_of_item_(sample_of_item) {}
+
+  // Returns false for a duplicate (kept: the answer, when the earlier line was an error).
+  bool add(const std::string& custom_id, Answer a) {
+    const std::string item = custom_id.substr(0, custom_id.find('#'));
+    if (auto it = sample_of_item_.find(item); it != sample_of_item_.end()) samples_.insert(it->second);
+    auto [at, fresh] = answers_.try_emplace(custom_id, std::move(a));
+    if (fresh) return true;
+    if (is_error(at->second.result) && !is_error(a.result)) at->second = std::move(a);
+    return false;
+  }
+  bool contains(const std::string& custom_id) const { return answers_.count(custom_id) > 0; }
+  size_t size() const { return answers_.size(); }
+
+  bool wants_frame(const std::string& sample_id) const override { return samples_.count(sample_id) > 0; }
+  std::optional<vlm::Result> answer(const PendingRequest& p) override {
+    const auto it = answers_.find(p.custom_id);
+    if (it == answers_.end()) return std::nullopt;
+    vlm::Result r = std::move(it->second.result);
+    answers_.erase(it);
+    ++used_;
+    if (is_error(r)) ++errors_;
+    return r;
+  }
+  void pending(const PendingRequest&) override {}
+
+  // What the walk did not ask for.
+  std::map<std::string, Answer> take_left() {
+    samples_.clear();
+    return std::exchange(answers_, {});
+  }
+  int64_t used() const { return used_; }
+  int64_t errors() const { return errors_; }
+
+ private:
+  const std::map<std::string, std::string>& sample_of_item_;
+  std::map<std::string, Answer> answers_;
+  std::set<std::string> samples_;
+  int64_t used_ = 0, errors_ = 0;
+};
+
+std::vector<fs::path> input_files(const std::vector<fs::path>& inputs) {
+  std::vector<fs::path> out;
+  for (const auto& in : inputs) {
+    if (fs::is_directory(in)) {
+      std::vector<fs::path> here;
+      for (const auto& e : fs::directory_iterator(in))
+        if (e.is_regular_file() && e.path().extension() == ".jsonl") here.push_back(e.path());
+      std::sort(here.begin(), here.end());
+      if (here.empty()) throw std::runtime_error(in.string() + ": no .jsonl files in this folder");
+      out.insert(out.end(), here.begin(), here.end());
+    } else if (fs::is_regular_file(in)) {
+      out.push_back(in);
+    } else {
+      throw std::runtime_error(in.string() + ": no such file or folder (expected a batch output JSONL file)");
+    }
+  }
+  return out;
+}
+
+void add_totals(DraftReport& to, const DraftReport& r) {
+  to.items = std::max(to.items, r.items);
+  to.drafted += r.drafted;
+  to.passed += r.passed;
+  to.kept_with_failures += r.kept_with_failures;
+  to.no_draft += r.no_draft;
+  to.requests_sent += r.requests_sent;
+  to.cache_hits += r.cache_hits;
+  to.reasks += r.reasks;
+  to.truncated_accepted += r.truncated_accepted;
+  to.image_encodings += r.image_encodings;
+  to.batch_pending = r.batch_pending;  // of the last pass: what the next export will ask
+  to.blocked = r.blocked;
+  to.seconds += r.seconds;
+}
+
+}  // namespace
+
+DraftOptions recorded_batch_options(const fs::path& work_db) {
+  if (!fs::exists(work_db)) throw std::runtime_error(work_db.string() + ": no such work database");
+  const std::string text = db_meta(work_db, kOptionsMeta);
+  if (text.empty())
+    throw std::runtime_error(work_db.string() + ": no batch request options recorded: run covlm drafts export-batch first");
+  const json j = json::parse(text, nullptr, false);
+  if (!j.is_object()) throw std::runtime_error(work_db.string() + ": meta '" + kOptionsMeta + "' is not a JSON object");
+  DraftOptions d;
+  try {
+    d.drafter = "http";
+    d.work_db = work_db;
+    d.client.model = j.at("model").get<std::string>();
+    d.client.temperature = j.at("temperature").get<double>();
+    d.client.seed = j.at("seed").get<int64_t>();
+    d.client.max_tokens = j.at("max_tokens").get<int>();
+    d.client.extra_body = j.at("extra_body").get<std::string>();
+    d.image_pixel_budget = j.at("image_pixel_budget").get<int64_t>();
+    d.max_attempts = j.at("max_attempts").get<int>();
+    d.max_tokens_after_cut = j.at("max_tokens_after_cut").get<int>();
+    d.layers = j.at("layers").get<std::vector<std::string>>();
+    d.prompts_file = j.at("prompts_file").get<std::string>();
+    d.rules_file = j.at("rules_file").get<std::string>();
+    d.templates_dir = j.at("templates_dir").get<std::string>();
+  } catch (const json::exception& e) {
+    throw std::runtime_error(work_db.string() + ": meta '" + kOptionsMeta + "': " + e.what());
+  }
+  if (const std::string root = db_meta(work_db, "spd_root"); !root.empty()) d.spd_root = root;
+  return d;
+}
+
+BatchExportReport export_batch(const BatchExportOptions& o) {
+  const auto t0 = Clock::now();
+  if (o.shard_size < 1) throw std::invalid_argument("shard size must be at least 1");
+  if (o.drafts.client.model.empty()) throw std::invalid_argument("export-batch needs the model name (--model)");
+  if (fs::exists(o.out_dir) && !(fs::is_directory(o.out_dir) && fs::is_empty(o.out_dir)))
+    throw std::runtime_error(o.out_dir.string() + ": exists and is not an empty folder (each round gets its own)");
+  // Everything is written into a staging folder renamed at the end: a killed export leaves
+  // no folder that looks finished.
+  fs::path stage = o.out_dir;
+  stage += ".partial";
+  fs::remove_all(stage);
+  fs::create_directories(stage);
+
+  DraftOptions d = o.drafts;
+  d.drafter = "http";
+  {
+    db::WorkDb db(d.work_db, db::Durability::Normal);
+    db::Transaction tx(db.conn());
+    db.set_meta(kOptionsMeta, options_json(d).dump());
+    tx.commit();
+  }
+  ShardWriter writer(stage, o.shard_size);
+  d.batch = &writer;
+  BatchExportReport rep;
+  rep.drafts = run_drafts(d);
+  writer.close();
+  rep.shards = writer.shards();
+  rep.requests = static_cast<int64_t>(writer.requests().size());
+  rep.l2 = writer.count("L2");
+  rep.l3 = writer.count("L3");
+  rep.l4 = writer.count("L4");
+
+  json shards = json::array();
+  for (const auto& s : rep.shards)
+    shards.push_back({{"file", s.file}, {"requests", s.requests}, {"bytes", s.bytes}, {"sha256", s.sha256}});
+  std::string prompts_version, prompts_sha256;
+  {
+    db::WorkDb db(d.work_db);
+    prompts_version = db.meta("prompts_version").value_or("");
+    prompts_sha256 = db.meta("prompts_sha256").value_or("");
+  }
+  const json manifest = {
+      {"format", kBatchFormat},
+      {"toolkit_version", kToolkitVersion},
+      {"work_db", fs::absolute(d.work_db).string()},
+      {"url", kBatchUrl},
+      {"model", d.client.model},
+      {"request_options", options_json(d)},
+      {"prompts_version", prompts_version},
+      {"prompts_sha256", prompts_sha256},
+      {"counts",
+       {{"requests", rep.requests}, {"L2", rep.l2}, {"L3", rep.l3}, {"L4", rep.l4},
+        {"waiting_for_l2", rep.drafts.blocked}, {"drafted_from_cache", rep.drafts.drafted}}},
+      {"shards", shards},
+      {"requests", writer.requests()}};
+  {
+    std::ofstream m(stage / "manifest.json", std::ios::binary | std::ios::trunc);
+    m << manifest.dump(1) << "\n";
+    m.close();
+    if (m.fail()) throw std::runtime_error((stage / "manifest.json").string() + ": cannot write");
+  }
+  if (fs::exists(o.out_dir)) fs::remove(o.out_dir);  // empty (checked above)
+  fs::rename(stage, o.out_dir);
+  rep.manifest = o.out_dir / "manifest.json";
+  rep.seconds = since(t0);
+  return rep;
+}
+
+BatchImportReport import_batch(const BatchImportOptions& o) {
+  const auto t0 = Clock::now();
+  DraftOptions d = recorded_batch_options(o.work_db);
+  if (!o.spd_root.empty()) d.spd_root = o.spd_root;
+  d.log = o.log;
+  const std::vector<fs::path> files = input_files(o.inputs);
+
+  std::map<std::string, std::string> sample_of_item;
+  {
+    db::WorkDb db(o.work_db);
+    for (const auto& it : db::items(db.conn())) sample_of_item[it.item_id] = it.sample_id;
+  }
+  BatchImportReport rep;
+  auto problem = [&](const std::string& what) {
+    rep.problems.push_back(what);
+    if (o.log && static_cast<int>(rep.problems.size()) <= o.print_problems) std::fprintf(o.log, "import-batch: %s\n", what.c_str());
+  };
+  std::set<std::string> seen;  // custom_ids of this import: a second line for one is a duplicate
+  AnswerPool pool(sample_of_item);
+  // A pass drafts with the answers read so far; reading at most this many lines per pass keeps
+  // memory bounded by it, not by the whole batch (the answers are text: a few KB each).
+  constexpr size_t kLinesPerPass = 20000;
+  auto pass = [&] {
+    if (pool.size() == 0) return;
+    const int64_t used0 = pool.used(), errors0 = pool.errors();
+    DraftOptions dp = d;
+    dp.batch = &pool;
+    add_totals(rep.drafts, run_drafts(dp));
+    rep.imported += pool.used() - used0;
+    rep.answer_errors += pool.errors() - errors0;
+    // Lines the walk did not ask for: answered before (the cache holds their request's
+    // answer), or no pending request has their custom_id.
+    db::WorkDb db(o.work_db);
+    for (auto& [id, a] : pool.take_left()) {
+      const size_t h = id.rfind('#');
+      const std::string key = h == std::string::npos ? "" : id.substr(h + 1);
+      const auto hit = key.empty() ? std::nullopt : db::lookup_response(db.conn(), key);
+      if (hit && (hit->status == "ok" || hit->status == "truncated")) {
+        ++rep.already_imported;
+      } else {
+        ++rep.unknown;
+        problem(a.where + ": custom_id '" + id + "' matches no pending request of this work database" +
+                (sample_of_item.count(id.substr(0, id.find('#'))) ? " (its item is drafted or waits for an earlier round)"
+                                                                  : " (no such item)"));
+      }
+    }
+  };
+  for (const auto& f : files) {
+    std::ifstream in(f, std::ios::binary);
+    if (!in) throw std::runtime_error(f.string() + ": cannot read");
+    ++rep.files;
+    int64_t no = 0, requests = 0;
+    for (std::string text; std::getline(in, text);) {
+      ++no;
+      if (text.empty() || text == "\r") continue;
+      ++rep.lines;
+      const std::string where = f.filename().string() + ":" + std::to_string(no);
+      std::string id, why;
+      vlm::Result r;
+      switch (parse_line(text, where, id, r, why)) {
+        case LineKind::Malformed:
+          ++rep.malformed;
+          problem(where + ": " + why);
+          continue;
+        case LineKind::Request:
+          ++requests;
+          continue;
+        case LineKind::Answer:
+          break;
+      }
+      if (!seen.insert(id).second) {
+        ++rep.duplicates;
+        problem(where + ": custom_id '" + id + "' appears a second time in this import");
+        if (!pool.contains(id)) continue;  // the first was used in an earlier pass
+      }
+      pool.add(id, Answer{where, std::move(r)});
+      if (pool.size() >= kLinesPerPass) pass();
+    }
+    if (requests > 0) {
+      rep.lines -= requests;
+      if (requests == no) {
+        ++rep.skipped_input_files;
+        if (o.log) std::fprintf(o.log, "import-batch: %s: a request file (export-batch's), not an output: skipped\n", f.string().c_str());
+      } else {
+        problem(f.filename().string() + ": " + std::to_string(requests) + " request line(s) among the answers: skipped");
+      }
+    }
+  }
+  pass();
+  rep.seconds = since(t0);
+  return rep;
+}
+
+}  // namespace covlm::drafts

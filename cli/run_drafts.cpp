@@ -46,6 +46,9 @@ int ExportBatch(int argc, char** argv) {
   if (model->count() == 0) {
     if (g->count_all() > 0)
       throw CLI::ValidationError("--model", "request options without --model: give all of them (with --model) or none");
+    if (!db::WorkDb(work).meta("batch_request_options"))
+      throw CLI::ValidationError("--model", "the first export-batch of a work database needs --model (and the other "
+                                            "request options); later rounds reuse the recorded ones");
     const int64_t limit = d.limit;
     d = drafts::recorded_batch_options(work);  // a later round asks as the first did
     d.limit = limit;

@@ -4,11 +4,13 @@
 #include <chrono>
 #include <fstream>
 #include <map>
+#include <memory>
 #include <optional>
 #include <set>
 #include <stdexcept>
 
 #include <nlohmann/json.hpp>
+#include <openssl/evp.h>
 
 #include "builder/drafts/batch_hooks.h"
 #include "builder/util/sha256.h"
@@ -56,6 +58,32 @@ std::string db_meta(const fs::path& work_db, const char* key) {
   return db.meta(key).value_or("");
 }
 
+// SHA-256 of a shard as it is written: reading 100 MB back per shard would double the I/O.
+class StreamHash {
+ public:
+  StreamHash() : ctx_(EVP_MD_CTX_new()) {
+    if (ctx_ == nullptr || EVP_DigestInit_ex(ctx_, EVP_sha256(), nullptr) != 1) throw std::runtime_error("sha256: init failed");
+  }
+  ~StreamHash() { EVP_MD_CTX_free(ctx_); }
+  StreamHash(const StreamHash&) = delete;
+  StreamHash& operator=(const StreamHash&) = delete;
+  void update(std::string_view d) {
+    if (EVP_DigestUpdate(ctx_, d.data(), d.size()) != 1) throw std::runtime_error("sha256: update failed");
+  }
+  std::string hex() {
+    unsigned char md[EVP_MAX_MD_SIZE];
+    unsigned int n = 0;
+    if (EVP_DigestFinal_ex(ctx_, md, &n) != 1) throw std::runtime_error("sha256: final failed");
+    static constexpr char kHex[] = "0123456789abcdef";
+    std::string out;
+    for (unsigned int i = 0; i < n; ++i) out += {kHex[md[i] >> 4], kHex[md[i] & 0xF]};
+    return out;
+  }
+
+ private:
+  EVP_MD_CTX* ctx_;
+};
+
 // ---- export ----------------------------------------------------------------------------------
 
 class ShardWriter : public BatchHooks {
@@ -70,6 +98,9 @@ class ShardWriter : public BatchHooks {
     const std::string head = "{\"custom_id\":" + json(p.custom_id).dump() + ",\"method\":\"POST\",\"url\":\"" +
                              kBatchUrl + "\",\"body\":";
     out_ << head << *p.body << "}\n";
+    hash_->update(head);
+    hash_->update(*p.body);
+    hash_->update("}\n");
     if (!out_) throw std::runtime_error(part_.string() + ": cannot write (disk full?)");
     ++cur_.requests;
     cur_.bytes += static_cast<int64_t>(head.size() + p.body->size() + 2);
@@ -85,7 +116,7 @@ class ShardWriter : public BatchHooks {
     if (out_.fail()) throw std::runtime_error(part_.string() + ": cannot write (disk full?)");
     const fs::path final_path = dir_ / cur_.file;
     fs::rename(part_, final_path);
-    cur_.sha256 = sha256_file_hex(final_path);
+    cur_.sha256 = hash_->hex();
     shards_.push_back(cur_);
   }
 
@@ -102,6 +133,7 @@ class ShardWriter : public BatchHooks {
     std::snprintf(name, sizeof name, "requests-%05zu.jsonl", shards_.size() + 1);
     cur_ = BatchShard{name, 0, 0, ""};
     part_ = dir_ / (cur_.file + ".part");
+    hash_ = std::make_unique<StreamHash>();
     out_.open(part_, std::ios::binary | std::ios::trunc);
     if (!out_) throw std::runtime_error(part_.string() + ": cannot create");
   }
@@ -109,6 +141,7 @@ class ShardWriter : public BatchHooks {
   fs::path dir_;
   int64_t shard_size_;
   std::ofstream out_;
+  std::unique_ptr<StreamHash> hash_;  // of the shard as written
   fs::path part_;
   BatchShard cur_;
   std::vector<BatchShard> shards_;
@@ -232,6 +265,7 @@ class AnswerPool : public BatchHooks {
     if (is_error(r)) ++errors_;
     return r;
   }
+  bool wants_bodies() const override { return false; }
   void pending(const PendingRequest&) override {}
 
   // What the walk did not ask for.

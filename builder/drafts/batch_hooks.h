@@ -19,7 +19,7 @@ struct PendingRequest {
   std::string item_id, layer;
   int attempt = 1;
   std::string request_key;
-  const std::string* body = nullptr;  // the exact JSON body the online client would POST
+  const std::string* body = nullptr;  // the exact JSON body the online client would POST (pending only)
   std::string body_sha256;
 };
 
@@ -38,7 +38,9 @@ class BatchHooks {
   // The answer the batch output holds for this request, as the online client would have
   // delivered it (status, HTTP code, content, raw body, error); nullopt when it holds none.
   virtual std::optional<vlm::Result> answer(const PendingRequest& request) = 0;
-  // A request without an answer: the next round's work.
+  // Whether pending() needs the request's body (export-batch does; import-batch only counts).
+  virtual bool wants_bodies() const { return true; }
+  // A request without an answer: the next round's work (body null unless wants_bodies()).
   virtual void pending(const PendingRequest& request) = 0;
 };
 

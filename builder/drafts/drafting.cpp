@@ -334,6 +334,14 @@ class Drafter {
       ++started_;
       start_item(w, it);
     }
+    // In batch mode every answer is handled before this point: items still waiting have an L2
+    // that is the next round's (or got an error line), as a failed L2 leaves them online.
+    if (batch_ && !w->waiting.empty()) {
+      const auto n = static_cast<int64_t>(w->waiting.size());
+      report_.blocked += n;
+      progress_.add(n, n);
+      w->waiting.clear();
+    }
   }
 
   void start_item(FrameWork* w, const db::Item& it) {
@@ -428,20 +436,25 @@ class Drafter {
   // one, is handled as the client's result would be, else the request is the next round's.
   void to_batch(std::unique_ptr<Job> job, const vlm::Request& req) {
     const vlm::Sampling sampling = vlm::sampling_for(cfg(), req);
-    const std::string body = vlm::build_chat_body(sampling, req);
     drafts::PendingRequest p;
     p.custom_id = drafts::batch_custom_id(job->item.item_id, job->attempt, job->key);
     p.item_id = job->item.item_id;
     p.layer = job->item.layer;
     p.attempt = job->attempt;
     p.request_key = job->key;
-    p.body = &body;
-    p.body_sha256 = sha256_hex(body);
+    // The body (two images inline) is built only when it is written or its hash is stored.
+    std::string body;
     if (std::optional<vlm::Result> r = batch_->answer(p)) {
+      body = vlm::build_chat_body(sampling, req);
       r->sampling = sampling;
-      r->body_sha256 = p.body_sha256;
+      r->body_sha256 = sha256_hex(body);
       answered(std::move(job), std::move(*r));
       return;
+    }
+    if (batch_->wants_bodies()) {
+      body = vlm::build_chat_body(sampling, req);
+      p.body = &body;
+      p.body_sha256 = sha256_hex(body);
     }
     batch_->pending(p);
     ++report_.batch_pending;

@@ -19,11 +19,24 @@
 #include "db/drafts_db.h"
 #include "db/request_cache.h"
 #include "db/work_db.h"
+#include "db/writer_lock.h"
 
 namespace covlm::drafts {
 
-std::string batch_custom_id(const std::string& item_id, int attempt, const std::string& request_key) {
+std::string batch_match_id(const std::string& item_id, int attempt, const std::string& request_key) {
   return item_id + "#" + std::to_string(attempt) + "#" + request_key;
+}
+
+std::string batch_custom_id(const std::string& match_id, const std::string& body_sha256) {
+  return match_id + "#" + body_sha256;
+}
+
+std::pair<std::string, std::string> split_custom_id(const std::string& custom_id) {
+  size_t hashes = 0;
+  for (char c : custom_id) hashes += c == '#';
+  if (hashes < 3) return {custom_id, ""};
+  const size_t at = custom_id.rfind('#');
+  return {custom_id.substr(0, at), custom_id.substr(at + 1)};
 }
 
 namespace {
@@ -33,6 +46,15 @@ using json = nlohmann::json;
 using Clock = std::chrono::steady_clock;
 
 constexpr const char* kOptionsMeta = "batch_request_options";
+// The records of the images export-batch encoded (source hash, budget, size, JPEG hash), by
+// key: import-batch knows from them what was sent without decoding and encoding again.
+constexpr const char* kImagesMeta = "batch_image_records";
+
+std::string image_key(const json& r) {
+  return r.value("kind", "") == "blank"
+             ? "blank:" + std::to_string(r.value("width", 0)) + "x" + std::to_string(r.value("height", 0))
+             : r.value("source_sha256", "") + "@" + std::to_string(r.value("pixel_budget", int64_t{0}));
+}
 
 double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
 
@@ -95,7 +117,8 @@ class ShardWriter : public BatchHooks {
   void pending(const PendingRequest& p) override {
     if (!out_.is_open()) open();
     // The body goes in as the client's bytes: re-serialising it could reorder or re-escape.
-    const std::string head = "{\"custom_id\":" + json(p.custom_id).dump() + ",\"method\":\"POST\",\"url\":\"" +
+    const std::string custom_id = batch_custom_id(p.match_id, p.body_sha256);
+    const std::string head = "{\"custom_id\":" + json(custom_id).dump() + ",\"method\":\"POST\",\"url\":\"" +
                              kBatchUrl + "\",\"body\":";
     out_ << head << *p.body << "}\n";
     hash_->update(head);
@@ -104,7 +127,9 @@ class ShardWriter : public BatchHooks {
     if (!out_) throw std::runtime_error(part_.string() + ": cannot write (disk full?)");
     ++cur_.requests;
     cur_.bytes += static_cast<int64_t>(head.size() + p.body->size() + 2);
-    requests_.push_back({{"custom_id", p.custom_id}, {"item_id", p.item_id}, {"layer", p.layer}, {"attempt", p.attempt},
+    if (p.image_hashes)
+      for (const auto& r : *p.image_hashes) images_[image_key(r)] = r;
+    requests_.push_back({{"custom_id", custom_id}, {"item_id", p.item_id}, {"layer", p.layer}, {"attempt", p.attempt},
                          {"request_key", p.request_key}, {"body_sha256", p.body_sha256}, {"shard", cur_.file}});
     ++by_layer_[p.layer];
     if (cur_.requests >= shard_size_) close();
@@ -122,6 +147,7 @@ class ShardWriter : public BatchHooks {
 
   const std::vector<BatchShard>& shards() const { return shards_; }
   const json& requests() const { return requests_; }
+  const json& images() const { return images_; }
   int64_t count(const std::string& layer) const {
     const auto it = by_layer_.find(layer);
     return it == by_layer_.end() ? 0 : it->second;
@@ -146,6 +172,7 @@ class ShardWriter : public BatchHooks {
   BatchShard cur_;
   std::vector<BatchShard> shards_;
   json requests_ = json::array();
+  json images_ = json::object();
   std::map<std::string, int64_t> by_layer_;
 };
 
@@ -244,20 +271,20 @@ class AnswerPool : public BatchHooks {
   explicit AnswerPool(const std::map<std::string, std::string>& sample_of_item) : sample_of_item_(sample_of_item) {}
 
   // Returns false for a duplicate (kept: the answer, when the earlier line was an error).
-  bool add(const std::string& custom_id, Answer a) {
-    const std::string item = custom_id.substr(0, custom_id.find('#'));
+  bool add(const std::string& match_id, Answer a) {
+    const std::string item = match_id.substr(0, match_id.find('#'));
     if (auto it = sample_of_item_.find(item); it != sample_of_item_.end()) samples_.insert(it->second);
-    auto [at, fresh] = answers_.try_emplace(custom_id, std::move(a));
+    auto [at, fresh] = answers_.try_emplace(match_id, std::move(a));
     if (fresh) return true;
     if (is_error(at->second.result) && !is_error(a.result)) at->second = std::move(a);
     return false;
   }
-  bool contains(const std::string& custom_id) const { return answers_.count(custom_id) > 0; }
+  bool contains(const std::string& match_id) const { return answers_.count(match_id) > 0; }
   size_t size() const { return answers_.size(); }
 
   bool wants_frame(const std::string& sample_id) const override { return samples_.count(sample_id) > 0; }
   std::optional<vlm::Result> answer(const PendingRequest& p) override {
-    const auto it = answers_.find(p.custom_id);
+    const auto it = answers_.find(p.match_id);
     if (it == answers_.end()) return std::nullopt;
     vlm::Result r = std::move(it->second.result);
     answers_.erase(it);
@@ -266,6 +293,8 @@ class AnswerPool : public BatchHooks {
     return r;
   }
   bool wants_bodies() const override { return false; }
+  std::vector<vlm::EncodedImage> known_images() const override { return known_; }
+  void set_known(std::vector<vlm::EncodedImage> k) { known_ = std::move(k); }
   void pending(const PendingRequest&) override {}
 
   // What the walk did not ask for.
@@ -280,6 +309,7 @@ class AnswerPool : public BatchHooks {
   const std::map<std::string, std::string>& sample_of_item_;
   std::map<std::string, Answer> answers_;
   std::set<std::string> samples_;
+  std::vector<vlm::EncodedImage> known_;
   int64_t used_ = 0, errors_ = 0;
 };
 
@@ -356,6 +386,8 @@ BatchExportReport export_batch(const BatchExportOptions& o) {
   if (o.drafts.client.model.empty()) throw std::invalid_argument("export-batch needs the model name (--model)");
   if (fs::exists(o.out_dir) && !(fs::is_directory(o.out_dir) && fs::is_empty(o.out_dir)))
     throw std::runtime_error(o.out_dir.string() + ": exists and is not an empty folder (each round gets its own)");
+  // One writer per work database, as for covlm build (the walk writes replayed drafts).
+  const db::WriterLock lock(o.drafts.work_db, /*wait=*/false);
   // Everything is written into a staging folder renamed at the end: a killed export leaves
   // no folder that looks finished.
   fs::path stage = o.out_dir;
@@ -376,6 +408,15 @@ BatchExportReport export_batch(const BatchExportOptions& o) {
   BatchExportReport rep;
   rep.drafts = run_drafts(d);
   writer.close();
+  {
+    db::WorkDb db(d.work_db, db::Durability::Normal);
+    json images = json::parse(db.meta(kImagesMeta).value_or("{}"), nullptr, false);
+    if (!images.is_object()) images = json::object();
+    for (const auto& [k, v] : writer.images().items()) images[k] = v;
+    db::Transaction tx(db.conn());
+    db.set_meta(kImagesMeta, images.dump());
+    tx.commit();
+  }
   rep.shards = writer.shards();
   rep.requests = static_cast<int64_t>(writer.requests().size());
   rep.l2 = writer.count("L2");
@@ -421,6 +462,7 @@ BatchExportReport export_batch(const BatchExportOptions& o) {
 BatchImportReport import_batch(const BatchImportOptions& o) {
   const auto t0 = Clock::now();
   DraftOptions d = recorded_batch_options(o.work_db);
+  const db::WriterLock lock(o.work_db, /*wait=*/false);
   if (!o.spd_root.empty()) d.spd_root = o.spd_root;
   d.log = o.log;
   const std::vector<fs::path> files = input_files(o.inputs);
@@ -437,6 +479,23 @@ BatchImportReport import_batch(const BatchImportOptions& o) {
   };
   std::set<std::string> seen;  // custom_ids of this import: a second line for one is a duplicate
   AnswerPool pool(sample_of_item);
+  {
+    db::WorkDb db(o.work_db);
+    const json images = json::parse(db.meta(kImagesMeta).value_or("{}"), nullptr, false);
+    std::vector<vlm::EncodedImage> known;
+    if (images.is_object())
+      for (const auto& [k, r] : images.items()) {
+        vlm::EncodedImage im;
+        im.source_kind = r.value("kind", "");
+        im.source_sha256 = r.value("source_sha256", "");
+        im.pixel_budget = r.value("pixel_budget", int64_t{0});
+        im.width = r.value("width", 0);
+        im.height = r.value("height", 0);
+        im.jpeg_sha256 = r.value("jpeg_sha256", "");
+        known.push_back(std::move(im));
+      }
+    pool.set_known(std::move(known));
+  }
   // A pass drafts with the answers read so far; reading at most this many lines per pass keeps
   // memory bounded by it, not by the whole batch (the answers are text: a few KB each).
   constexpr size_t kLinesPerPass = 20000;
@@ -452,7 +511,7 @@ BatchImportReport import_batch(const BatchImportOptions& o) {
     // answer), or no pending request has their custom_id.
     db::WorkDb db(o.work_db);
     for (auto& [id, a] : pool.take_left()) {
-      const size_t h = id.rfind('#');
+      const size_t h = id.rfind('#');  // a match id: item#attempt#key
       const std::string key = h == std::string::npos ? "" : id.substr(h + 1);
       const auto hit = key.empty() ? std::nullopt : db::lookup_response(db.conn(), key);
       if (hit && (hit->status == "ok" || hit->status == "truncated")) {
@@ -488,6 +547,9 @@ BatchImportReport import_batch(const BatchImportOptions& o) {
         case LineKind::Answer:
           break;
       }
+      auto [match, body_sha] = split_custom_id(id);
+      r.body_sha256 = body_sha;
+      id = match;
       if (!seen.insert(id).second) {
         ++rep.duplicates;
         problem(where + ": custom_id '" + id + "' appears a second time in this import");

@@ -8,23 +8,33 @@
 #include <cstdint>
 #include <optional>
 #include <string>
+#include <vector>
 
+#include <nlohmann/json.hpp>
+
+#include "builder/vlm/image_encoding.h"
 #include "builder/vlm/result.h"
 
 namespace covlm::drafts {
 
 // A request the drafter would send now.
 struct PendingRequest {
-  std::string custom_id;    // item_id#attempt#request_key: the line's id in the batch files
+  std::string match_id;     // item_id#attempt#request_key: what a batch line's custom_id is matched by
   std::string item_id, layer;
   int attempt = 1;
   std::string request_key;
   const std::string* body = nullptr;  // the exact JSON body the online client would POST (pending only)
   std::string body_sha256;
+  const nlohmann::json* image_hashes = nullptr;  // the two images' records, as stored with the answer
 };
 
-// custom_id of a request: readable (item, attempt) and unique (the request key).
-std::string batch_custom_id(const std::string& item_id, int attempt, const std::string& request_key);
+// The match id of a request: readable (item, attempt) and unique (the request key).
+std::string batch_match_id(const std::string& item_id, int attempt, const std::string& request_key);
+// A batch line's custom_id: the match id and the body's SHA-256 (the prompt hash the request
+// cache records, which import-batch then knows without encoding the images again).
+std::string batch_custom_id(const std::string& match_id, const std::string& body_sha256);
+// The match id and body SHA-256 of a custom_id ("" for the hash when it has none).
+std::pair<std::string, std::string> split_custom_id(const std::string& custom_id);
 
 class BatchHooks {
  public:
@@ -38,6 +48,9 @@ class BatchHooks {
   // The answer the batch output holds for this request, as the online client would have
   // delivered it (status, HTTP code, content, raw body, error); nullopt when it holds none.
   virtual std::optional<vlm::Result> answer(const PendingRequest& request) = 0;
+  // Images known by their records (import-batch: those export-batch encoded), so the walk
+  // need not encode them again; answers then carry body_sha256 from their custom_id.
+  virtual std::vector<vlm::EncodedImage> known_images() const { return {}; }
   // Whether pending() needs the request's body (export-batch does; import-batch only counts).
   virtual bool wants_bodies() const { return true; }
   // A request without an answer: the next round's work (body null unless wants_bodies()).

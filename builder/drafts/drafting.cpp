@@ -235,6 +235,8 @@ class Drafter {
       return;
     }
     if (online_) start_client();
+    if (batch_)
+      for (const auto& im : batch_->known_images()) cache_.add_known(im);
 
     std::unique_ptr<ImagePrefetcher> prefetch;
     if (http_) {
@@ -437,21 +439,25 @@ class Drafter {
   void to_batch(std::unique_ptr<Job> job, const vlm::Request& req) {
     const vlm::Sampling sampling = vlm::sampling_for(cfg(), req);
     drafts::PendingRequest p;
-    p.custom_id = drafts::batch_custom_id(job->item.item_id, job->attempt, job->key);
+    p.match_id = drafts::batch_match_id(job->item.item_id, job->attempt, job->key);
+    p.image_hashes = &job->image_hashes;
     p.item_id = job->item.item_id;
     p.layer = job->item.layer;
     p.attempt = job->attempt;
     p.request_key = job->key;
     // The body (two images inline) is built only when it is written or its hash is stored.
     std::string body;
+    const auto& im = job->fw->images;
+    const bool pixels = !im.ego->data_url.empty() && !im.road->data_url.empty();  // not known_images()
     if (std::optional<vlm::Result> r = batch_->answer(p)) {
-      body = vlm::build_chat_body(sampling, req);
+      if (pixels) r->body_sha256 = sha256_hex(vlm::build_chat_body(sampling, req));
+      if (r->body_sha256.empty()) throw std::runtime_error(p.match_id + ": no body hash (custom_id without it, images not encoded)");
       r->sampling = sampling;
-      r->body_sha256 = sha256_hex(body);
       answered(std::move(job), std::move(*r));
       return;
     }
     if (batch_->wants_bodies()) {
+      if (!pixels) throw std::logic_error("batch export needs the images encoded");
       body = vlm::build_chat_body(sampling, req);
       p.body = &body;
       p.body_sha256 = sha256_hex(body);

@@ -13,6 +13,7 @@ ImageCache::Image ImageCache::get_or_encode(const Key& key, Encode&& encode) {
   std::promise<Image> promise;
   {
     std::lock_guard<std::mutex> lock(mutex_);
+    if (auto k = known_.find(key); k != known_.end()) return k->second;
     if (auto it = entries_.find(key); it != entries_.end()) {
       existing = it->second;
     } else {
@@ -56,6 +57,14 @@ ImageCache::Image ImageCache::get_bytes(std::string_view bytes, int64_t pixel_bu
 ImageCache::Image ImageCache::get_blank(int width, int height) {
   return get_or_encode({"blank:" + std::to_string(width) + "x" + std::to_string(height), 0},
                        [&] { return encode_blank_image(width, height); });
+}
+
+void ImageCache::add_known(const EncodedImage& record) {
+  const Key key = record.source_kind == "blank"
+                      ? Key{"blank:" + std::to_string(record.width) + "x" + std::to_string(record.height), 0}
+                      : Key{record.source_sha256, record.pixel_budget};
+  std::lock_guard<std::mutex> lock(mutex_);
+  known_[key] = std::make_shared<const EncodedImage>(record);
 }
 
 size_t ImageCache::encode_count() const {

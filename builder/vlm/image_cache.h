@@ -31,6 +31,11 @@ class ImageCache {
   // frames in progress. An image asked for again after that is encoded (and counted) again.
   size_t release_unused();
 
+  // An image known by its record alone (encoded by an earlier process; no data_url): get_file and
+  // get_blank return it instead of encoding, for a caller that needs only the keys and hashes of
+  // what was sent (import-batch). Never released.
+  void add_known(const EncodedImage& record);
+
   size_t encode_count() const;  // encodings performed (a cache hit does not count)
   size_t size() const;          // entries held
 
@@ -41,6 +46,7 @@ class ImageCache {
 
   mutable std::mutex mutex_;
   std::map<Key, std::shared_future<Image>> entries_;
+  std::map<Key, Image> known_;
   size_t encodes_ = 0;
 };
 

@@ -98,6 +98,8 @@ covlm_module(review_audit GLOBS review/audit/*.cpp review/audit/*.h EXCLUDE "/au
 covlm_module(exports GLOBS exports/*.cpp exports/*.h LINKS drafts frame db eval layers spd rules util
     EXTERNAL ${OpenCV_LIBS})
 covlm_module(eval GLOBS eval/*.cpp eval/*.h LINKS layers util)
+# `covlm eval run|report`: a model on the benchmark through the VLM client, scored by eval/.
+covlm_module(eval_run GLOBS eval/run/*.cpp eval/run/*.h LINKS eval vlm db util EXTERNAL ${OpenCV_LIBS})
 
 # Review sheets: Dear ImGui's OpenGL3 backend (Debian builds it into libimgui for desktop GL)
 # on an EGL surfaceless context offscreen, or in a GLFW window.
@@ -113,7 +115,7 @@ covlm_module(review_window GLOBS review/window/*.cpp review/window/*.h
 file(GLOB COVLM_CLI_SOURCES CONFIGURE_DEPENDS cli/*.cpp)
 add_executable(covlm ${COVLM_CLI_SOURCES})
 target_compile_options(covlm PRIVATE ${COVLM_WARNINGS})
-set(COVLM_CLI_LINKS build drafts synth spd db eval exports review_audit review_sheet review_window)
+set(COVLM_CLI_LINKS build drafts synth spd db eval eval_run exports review_audit review_sheet review_window)
 foreach(l ${COVLM_CLI_LINKS})
   target_link_libraries(covlm PRIVATE covlm_${l})
 endforeach()
@@ -130,7 +132,7 @@ enable_testing()
 file(GLOB COVLM_TEST_SOURCES CONFIGURE_DEPENDS tests/*.cpp)
 add_executable(covlm_tests ${COVLM_TEST_SOURCES})
 target_compile_options(covlm_tests PRIVATE ${COVLM_WARNINGS})
-target_link_libraries(covlm_tests PRIVATE covlm_build covlm_drafts covlm_synth covlm_exports covlm_eval
+target_link_libraries(covlm_tests PRIVATE covlm_build covlm_drafts covlm_synth covlm_exports covlm_eval covlm_eval_run
     covlm_review_audit covlm_review_window GTest::gtest GTest::gtest_main
     PkgConfig::HTTPLIB)
 # The tests' paths live in one generated header; only the files that include it depend on them.
@@ -152,6 +154,6 @@ foreach(src ${COVLM_BENCH_SOURCES})
   add_executable(${name} ${src})
   target_compile_options(${name} PRIVATE ${COVLM_WARNINGS})
   # bench_vlm runs a loopback server, as the client tests do.
-  target_link_libraries(${name} PRIVATE covlm_build covlm_drafts covlm_synth covlm_exports covlm_eval
+  target_link_libraries(${name} PRIVATE covlm_build covlm_drafts covlm_synth covlm_exports covlm_eval covlm_eval_run
       covlm_review_audit covlm_review_window CLI11::CLI11 PkgConfig::HTTPLIB)
 endforeach()

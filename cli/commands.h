@@ -11,5 +11,7 @@ int RunExport(int argc, char** argv);
 int RunReview(int argc, char** argv);
 int RunAudit(int argc, char** argv);
 int RunEval(int argc, char** argv);
+int RunEvalModel(int argc, char** argv);   // covlm eval run
+int RunEvalReport(int argc, char** argv);  // covlm eval report
 
 }  // namespace covlm::cli

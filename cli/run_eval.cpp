@@ -93,9 +93,13 @@ int RunEval(int argc, char** argv) {
         [](const auto& r, const auto& p, const auto& o) { return eval::evaluate_cp_files(r, p, o); },
         [](const eval::CpReport& r) { return eval::format_cp_markdown(r); });
   if (which == "baselines") return run_baselines(argc - 1, argv + 1);
+  if (which == "run") return RunEvalModel(argc - 1, argv + 1);
+  if (which == "report") return RunEvalReport(argc - 1, argv + 1);
   std::fprintf(stderr,
                "usage: covlm eval cdqa|cp --release DIR --pred FILE [--split val] [--format md|json] [--out FILE]\n"
-               "       covlm eval baselines --release DIR [--format md|json] [--out FILE]\n");
+               "       covlm eval baselines --release DIR [--format md|json] [--out FILE]\n"
+               "       covlm eval run --release DIR --task cdqa|cp --model NAME --vlm-url URL... --out RUN [--spd DIR]\n"
+               "       covlm eval report RUN... --out DIR\n");
   return which == "--help" || which == "-h" ? 0 : 2;
 }
 

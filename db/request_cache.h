@@ -13,6 +13,25 @@
 
 namespace covlm::db {
 
+// The table, in the work database (schema version 2) and in an evaluation run database.
+inline constexpr const char* kRequestCacheSchema = R"sql(
+CREATE TABLE IF NOT EXISTS request_cache(
+  request_key TEXT PRIMARY KEY,
+  model TEXT NOT NULL,
+  server_model TEXT NOT NULL,
+  params TEXT NOT NULL,
+  prompt_sha256 TEXT NOT NULL,
+  image_hashes TEXT NOT NULL,
+  status TEXT NOT NULL,
+  http_code INTEGER NOT NULL,
+  content TEXT NOT NULL,
+  raw_response TEXT NOT NULL,
+  attempts INTEGER NOT NULL,
+  elapsed_s REAL NOT NULL,
+  prompt_tokens INTEGER NOT NULL,
+  completion_tokens INTEGER NOT NULL);
+)sql";
+
 struct CachedResponse {
   std::string request_key;
   std::string model;            // asked for

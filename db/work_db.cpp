@@ -11,6 +11,7 @@
 #include "db/audit_db.h"
 #include "db/drafts_db.h"
 #include "db/review_db.h"
+#include "db/request_cache.h"
 
 namespace covlm::db {
 namespace {
@@ -109,23 +110,7 @@ CREATE TABLE IF NOT EXISTS eval_bundles(
 )sql";
 
 // Version 2: the drafting request cache (db/request_cache.h).
-constexpr const char* kSchemaV2 = R"sql(
-CREATE TABLE IF NOT EXISTS request_cache(
-  request_key TEXT PRIMARY KEY,
-  model TEXT NOT NULL,
-  server_model TEXT NOT NULL,
-  params TEXT NOT NULL,
-  prompt_sha256 TEXT NOT NULL,
-  image_hashes TEXT NOT NULL,
-  status TEXT NOT NULL,
-  http_code INTEGER NOT NULL,
-  content TEXT NOT NULL,
-  raw_response TEXT NOT NULL,
-  attempts INTEGER NOT NULL,
-  elapsed_s REAL NOT NULL,
-  prompt_tokens INTEGER NOT NULL,
-  completion_tokens INTEGER NOT NULL);
-)sql";
+constexpr const char* kSchemaV2 = kRequestCacheSchema;
 
 // Version 5: each object's own next 3 s, which drafted behaviour answers are held to (NULL until
 // the evidence stage runs again, and for objects not observed 3 s later).

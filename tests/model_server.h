@@ -10,6 +10,7 @@
 #include "builder/build.h"
 #include "builder/drafts/drafting.h"
 #include "builder/util/sha256.h"
+#include "builder/vlm/base64.h"
 #include "db/work_db.h"
 #include "tests/fixtures.h"
 #include "tests/loopback_answers.h"
@@ -45,6 +46,7 @@ struct Seen {
   std::string body_sha256;  // of the whole body: the same request, images included
   std::string user_agent;
   json params;         // the body without its messages
+  std::vector<std::string> images;  // SHA-256 of each image's decoded bytes, in order
   int n = 0;           // 1-based arrival number
 };
 
@@ -101,9 +103,17 @@ class ModelServer {
     s.n = ++n_;
     const json body = json::parse(req.body, nullptr, false);
     if (body.is_object()) {
-      s.schema = body["response_format"]["json_schema"].value("name", "");
+      // Requests without response_format (covlm eval run's) have no schema name.
+      if (const auto rf = body.find("response_format"); rf != body.end() && rf->contains("json_schema"))
+        s.schema = (*rf)["json_schema"].value("name", "");
       for (const auto& p : body["messages"][0]["content"])
-        if (p.value("type", "") == "text") s.text += p.value("text", "") + "\n";
+        if (p.value("type", "") == "text") {
+          s.text += p.value("text", "") + "\n";
+        } else if (p.value("type", "") == "image_url") {
+          const std::string url = p["image_url"].value("url", "");
+          const auto bytes = vlm::base64_decode(url.substr(url.find(',') + 1));
+          s.images.push_back(bytes ? sha256_hex(*bytes) : "undecodable");
+        }
     }
     s.auth = req.get_header_value("Authorization");
     s.user_agent = req.get_header_value("User-Agent");

@@ -1,0 +1,103 @@
+// `covlm eval run`: a model on a release task through an OpenAI-compatible server, scored by the
+// release's evaluators (eval/run/eval_run.h). `covlm eval report`: the paper's tables and
+// figures for one or more runs side by side (eval/run/eval_report.h).
+#include <CLI/CLI.hpp>
+
+#include <cstdio>
+
+#include "cli/commands.h"
+#include "cli/options.h"
+#include "eval/answer_normalize.h"
+#include "eval/run/eval_report.h"
+#include "eval/run/eval_run.h"
+
+namespace covlm::cli {
+
+int RunEvalModel(int argc, char** argv) {
+  CLI::App app{"Run a VLM on a release's CDQA bundles or CP prompts, store its answers (resumable) and score them.",
+               "covlm eval run"};
+  evalrun::RunOptions o;
+  vlm::ClientConfig& c = o.client;
+  std::string task, release, out, spd;
+  bool skip_preflight = false;
+  app.add_option("--release", release, "release folder")->required()->check(CLI::ExistingDirectory);
+  app.add_option("--task", task, "cdqa or cp")->required()->check(CLI::IsMember({"cdqa", "cp"}));
+  app.add_option("--out", out, "run folder (created; an existing run of the same task, model and release resumes)")
+      ->required();
+  app.add_option("--spd", spd, "V2X-Seq-SPD root the CP prompts' camera paths point into (cp)")
+      ->check(CLI::ExistingDirectory);
+  app.add_option("--conditions", o.conditions, "comma-separated: valid, ego_only, blank, shuffled (default: all four)")
+      ->delimiter(',');
+  app.add_option("--limit", o.limit, "only the first N frames of the prompts file (scored over those frames)")
+      ->check(Finite(0, 1e12));
+  app.add_option("--split", o.split, "split to run and score (\"\" for all)")->capture_default_str();
+  app.add_option("--vlm-url", c.base_urls, "server base URL, repeatable; default http://127.0.0.1:8000");
+  app.add_option("--model", c.model, "served model name")->required();
+  app.add_option("--api-key-env", c.api_key_env, "NAME of the environment variable holding the API key (never logged)");
+  app.add_option("--max-in-flight", c.max_in_flight, "requests in flight over all servers")
+      ->capture_default_str()->check(Finite(1, 4096));
+  app.add_option("--max-in-flight-per-server", c.max_in_flight_per_endpoint, "requests in flight per server")
+      ->check(Finite(1, 4096));
+  app.add_option("--timeout", c.total_timeout_s, "seconds per attempt")->capture_default_str()->check(Finite(0.001, 86400));
+  app.add_option("--retries", c.max_retries, "retries for 429, 5xx and dropped connections")
+      ->capture_default_str()->check(Finite(0, 1000));
+  app.add_option("--seed", c.seed, "sampling seed (the release's decoding sets temperature and max tokens)")
+      ->capture_default_str();
+  app.add_option("--extra-body", c.extra_body, "JSON object merged into every request body (not model or messages)");
+  app.add_option("--give-up-after", c.give_up_after_s, "seconds every server may fail before the run stops (0: never)")
+      ->capture_default_str()->check(Finite(0, 1e7));
+  app.add_option("--encode-threads", o.encode_threads, "threads encoding images ahead of the requests")
+      ->capture_default_str()->check(Finite(1, 64));
+  app.add_flag("--skip-preflight", skip_preflight, "do not check GET /v1/models first");
+  CLI11_PARSE(app, argc, argv);
+  o.task = evalrun::parse_task(task);
+  o.release = release;
+  o.out = out;
+  o.spd_root = spd;
+  o.preflight = !skip_preflight;
+  try {
+    const evalrun::RunReport r = evalrun::run_model_eval(o);
+    std::fprintf(stderr,
+                 "eval run %s: %lld request(s): %lld stored before, %lld sent (%lld failed), %lld not started; "
+                 "%zu image encoding(s) for %zu image(s); %.1f s\n",
+                 task.c_str(), static_cast<long long>(r.requests), static_cast<long long>(r.stored),
+                 static_cast<long long>(r.sent), static_cast<long long>(r.failed), static_cast<long long>(r.not_started),
+                 r.image_encodings, r.source_images, r.seconds);
+    std::fwrite(r.markdown.data(), 1, r.markdown.size(), stdout);
+    if (!r.gave_up.empty()) {
+      std::fprintf(stderr, "eval run: gave up (%s); rerun the same command to ask for the rest\n", r.gave_up.c_str());
+      return 3;
+    }
+    return r.failed > 0 ? 4 : 0;
+  } catch (const eval::InputError& e) {
+    std::fprintf(stderr, "covlm eval run: %zu problem(s) in the input:\n", e.problems.size());
+    for (size_t i = 0; i < e.problems.size() && i < 50; ++i)
+      std::fprintf(stderr, "  %s\n", eval::describe(e.problems[i]).c_str());
+    return 1;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "covlm eval run: %s\n", e.what());
+    return 1;
+  }
+}
+
+int RunEvalReport(int argc, char** argv) {
+  CLI::App app{"The paper's CDQA and CP tables for one or more runs side by side (Markdown, JSON, PNG figures).",
+               "covlm eval report"};
+  std::vector<std::string> runs;
+  std::string out;
+  app.add_option("runs", runs, "run folders (covlm eval run --out)")->required()->check(CLI::ExistingDirectory);
+  app.add_option("--out", out, "report folder (report.md, report.json, figures/)")->required();
+  CLI11_PARSE(app, argc, argv);
+  try {
+    std::vector<std::filesystem::path> dirs(runs.begin(), runs.end());
+    const evalrun::ReportFiles r = evalrun::write_report(dirs, out);
+    std::fwrite(r.markdown.data(), 1, r.markdown.size(), stdout);
+    for (const auto& f : r.figures) std::fprintf(stderr, "figure %s\n", f.c_str());
+    return 0;
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "covlm eval report: %s\n", e.what());
+    return 1;
+  }
+}
+
+}  // namespace covlm::cli

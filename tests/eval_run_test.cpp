@@ -1,0 +1,363 @@
+// `covlm eval run` and `covlm eval report` against the loopback model server: a small release
+// from the synthetic generator (four sequences, so the evaluation split has shuffled controls),
+// a model that answers every question right, one that answers garbage, a run killed and resumed,
+// and what each condition sends.
+#include "tests/model_server.h"
+
+#include <gtest/gtest.h>
+
+#include <opencv2/imgcodecs.hpp>
+
+#include <set>
+
+#include "builder/vlm/image_encoding.h"
+#include "db/eval_run_db.h"
+#include "eval/cdqa_eval.h"
+#include "eval/cp_eval.h"
+#include "eval/run/cdqa_prompt.h"
+#include "eval/run/eval_report.h"
+#include "eval/run/eval_run.h"
+#include "exports/release.h"
+
+namespace covlm {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using namespace std::chrono_literals;
+using testing::ModelServer;
+using testing::Reply;
+using testing::Seen;
+
+synth::SynthOptions eval_tree() {
+  synth::SynthOptions o;
+  o.seed = 7;
+  o.sequences = 4;
+  o.frames = 120;
+  o.width = 320;
+  o.height = 192;
+  o.images = synth::ImageMode::KeyFrames;
+  return o;
+}
+
+fs::path spd_root() { return testing::generated_tree("eval-run", eval_tree()) / "V2X-Seq-SPD"; }
+
+// Built once; tests only read it.
+const fs::path& release() {
+  static const fs::path built = [] {
+    const fs::path db = testing::drafted_work_db("eval-run", eval_tree(), "eval-run-db");
+    exports::ReleaseOptions o;
+    o.work_db = db;
+    o.out = testing::temp_dir("eval-run-release") / "release";
+    o.include_pending = true;
+    exports::write_release(o);
+    return o.out;
+  }();
+  return built;
+}
+
+std::vector<json> rows(const fs::path& p) {
+  std::vector<json> out;
+  std::ifstream in(p);
+  for (std::string line; std::getline(in, line);)
+    if (!line.empty()) out.push_back(json::parse(line));
+  return out;
+}
+
+// What the perfect model knows: each CDQA prompt text's sample and each CP ego image's sample,
+// and the references.
+struct Oracle {
+  std::map<std::string, std::string> cdqa_sample_of_text;
+  std::map<std::string, json> cdqa_answers;  // sample -> {task: answer}
+  std::map<std::string, std::string> cp_sample_of_ego;
+  std::map<std::string, json> cp_answer;  // sample -> {command, waypoints}
+  size_t cdqa_rows = 0, cp_rows = 0;
+};
+
+const Oracle& oracle() {
+  static const Oracle o = [] {
+    Oracle k;
+    for (const json& b : rows(release() / "cdqa_eval/prompts.jsonl")) {
+      ++k.cdqa_rows;
+      const std::string text = evalrun::cdqa_prompt_text(b, "test");
+      const auto [it, fresh] = k.cdqa_sample_of_text.emplace(text, b["sample_id"]);
+      // The same text for two samples would make the oracle ambiguous.
+      if (!fresh && it->second != b["sample_id"]) throw std::runtime_error("two samples render the same prompt");
+    }
+    for (const json& r : rows(release() / "cdqa_eval/references.jsonl"))
+      k.cdqa_answers[r["sample_id"]][r["task"].get<std::string>()] = r["answer"].is_null() ? json("N/A") : r["answer"];
+    for (const json& r : rows(release() / "cp_eval/references.jsonl"))
+      k.cp_answer[r["sample_id"]] = {{"command", r["command"]}, {"waypoints", r["waypoints"]}};
+    for (const json& p : rows(release() / "cp_eval/prompts.jsonl")) {
+      ++k.cp_rows;
+      const std::string ego = p["ego_image"].get<std::string>().substr(std::string("data/V2X-Seq-SPD/").size());
+      k.cp_sample_of_ego[vlm::encode_image_file(spd_root() / ego, p["image_pixel_budget"]).jpeg_sha256] = p["sample_id"];
+    }
+    return k;
+  }();
+  return o;
+}
+
+std::string strip_newline(const std::string& s) { return !s.empty() && s.back() == '\n' ? s.substr(0, s.size() - 1) : s; }
+
+Reply perfect(const Seen& s) {
+  const Oracle& k = oracle();
+  Reply r;
+  if (const auto t = k.cdqa_sample_of_text.find(strip_newline(s.text)); t != k.cdqa_sample_of_text.end()) {
+    r.content = "```json\n" + k.cdqa_answers.at(t->second).dump() + "\n```";
+    return r;
+  }
+  if (!s.images.empty())
+    if (const auto e = k.cp_sample_of_ego.find(s.images[0]); e != k.cp_sample_of_ego.end()) {
+      r.content = k.cp_answer.at(e->second).dump();
+      return r;
+    }
+  r.content = "unknown prompt";
+  return r;
+}
+
+Reply garbage(const Seen&) {
+  Reply r;
+  r.content = "I am sorry, I cannot see the images clearly.";
+  return r;
+}
+
+evalrun::RunOptions run_options(const ModelServer& server, const std::string& name, evalrun::Task task) {
+  evalrun::RunOptions o;
+  o.release = release();
+  o.out = testing::temp_dir("eval-run-" + name) / name;
+  o.task = task;
+  o.spd_root = spd_root();
+  o.split = "val";
+  o.client.base_urls = {server.url()};
+  o.client.model = "Qwen/Qwen3-VL-32B-Instruct";
+  o.client.max_in_flight = 8;
+  o.client.backoff_base_s = 0.01;
+  o.client.backoff_cap_s = 0.05;
+  o.client.total_timeout_s = 10;
+  o.log = nullptr;
+  return o;
+}
+
+TEST(EvalRun, PerfectModelScoresFullMarksOnCdqa) {
+  ModelServer server(perfect);
+  const auto o = run_options(server, "perfect-cdqa", evalrun::Task::Cdqa);
+  const auto r = evalrun::run_model_eval(o);
+  EXPECT_EQ(r.requests, static_cast<int64_t>(oracle().cdqa_rows));
+  EXPECT_EQ(r.sent, r.requests);
+  EXPECT_EQ(r.failed, 0);
+  EXPECT_EQ(server.requests(), r.requests);
+  ASSERT_EQ(r.served_models, std::vector<std::string>{"served-qwen3-vl"});
+  const json& c = r.scores["conditions"];
+  for (const char* cond : {"valid", "ego_only", "blank", "shuffled"}) {
+    ASSERT_TRUE(c.contains(cond)) << cond;
+    const json& overall = c[cond]["groups"]["overall"];
+    EXPECT_GT(overall["n"].get<int>(), 0);
+    EXPECT_EQ(overall["correct"], overall["n"]) << cond;
+    EXPECT_DOUBLE_EQ(overall["acc_pct"].get<double>(), 100.0) << cond;
+  }
+  // The predictions file is one `covlm eval cdqa` reads, and it scores the same.
+  const eval::CdqaReport again =
+      eval::evaluate_cdqa_files(release() / eval::kCdqaReferencesPath, o.out / "predictions.jsonl");
+  EXPECT_EQ(eval::to_json(again)["conditions"], c);
+  // Provenance: the served model, the release's manifest hash, the decoding, the toolkit.
+  const json run = json::parse(testing::slurp(o.out / "run.json"));
+  EXPECT_EQ(run["model"]["served"][0], "served-qwen3-vl");
+  EXPECT_EQ(run["release"]["manifest_sha256"], sha256_hex(testing::slurp(release() / "manifest.json")));
+  EXPECT_EQ(run["decoding"]["max_new_tokens"], 256);
+  EXPECT_FALSE(run["toolkit_version"].get<std::string>().empty());
+  // The release's decoding went out with every request.
+  for (const Seen& s : server.seen()) {
+    EXPECT_EQ(s.params["temperature"], 0.0);
+    EXPECT_EQ(s.params["max_tokens"], 256);
+    EXPECT_EQ(s.params["repetition_penalty"], 1.0);
+  }
+}
+
+TEST(EvalRun, PerfectModelHasZeroL2OnCp) {
+  ModelServer server(perfect);
+  const auto o = run_options(server, "perfect-cp", evalrun::Task::Cp);
+  const auto r = evalrun::run_model_eval(o);
+  EXPECT_EQ(r.failed, 0);
+  const json& c = r.scores["conditions"];
+  for (const char* cond : {"valid", "ego_only", "blank", "shuffled"}) {
+    ASSERT_TRUE(c.contains(cond)) << cond;
+    EXPECT_DOUBLE_EQ(c[cond]["parse_pct"].get<double>(), 100.0) << cond;
+    EXPECT_DOUBLE_EQ(c[cond]["fde_m"].get<double>(), 0.0) << cond;
+    for (const auto& v : c[cond]["waypoint_ADE_each_step"]) EXPECT_DOUBLE_EQ(v.get<double>(), 0.0);
+    EXPECT_DOUBLE_EQ(c[cond]["command_accuracy"].get<double>(), 1.0) << cond;
+  }
+  // The public structured rows, scored by `covlm eval cp` the same way.
+  const auto preds = rows(o.out / "predictions.jsonl");
+  ASSERT_FALSE(preds.empty());
+  EXPECT_TRUE(preds[0].contains("pred_command") && preds[0].contains("pred_waypoints") && preds[0].contains("gt_command"));
+  const eval::CpReport again = eval::evaluate_cp_files(eval::cp_references_in(release()), o.out / "predictions.jsonl");
+  EXPECT_EQ(eval::to_json(again)["conditions"], c);
+}
+
+TEST(EvalRun, GarbageScoresZeroAndKeepsEveryDenominator) {
+  ModelServer server(garbage);
+  auto o = run_options(server, "garbage-cp", evalrun::Task::Cp);
+  const auto cp = evalrun::run_model_eval(o);
+  const int refs = static_cast<int>(oracle().cp_rows);
+  for (const char* cond : {"valid", "ego_only", "blank", "shuffled"}) {
+    const json& s = cp.scores["conditions"][cond];
+    EXPECT_EQ(s["n"], refs) << cond;
+    EXPECT_EQ(s["parsed"], 0);
+    EXPECT_DOUBLE_EQ(s["parse_pct"].get<double>(), 0.0);
+    EXPECT_DOUBLE_EQ(s["command_accuracy"].get<double>(), 0.0);
+    EXPECT_GT(s["fde_m"].get<double>(), 1.0);  // six zero waypoints against real motion
+  }
+  o = run_options(server, "garbage-cdqa", evalrun::Task::Cdqa);
+  const auto cdqa = evalrun::run_model_eval(o);
+  const json eligible = cdqa.scores["eligible"];
+  for (const char* cond : {"valid", "ego_only", "blank", "shuffled"}) {
+    const json& s = cdqa.scores["conditions"][cond];
+    for (const auto& [task, score] : s["objective"].items()) {
+      EXPECT_EQ(score["n"], eligible[task]) << cond << " " << task;
+      EXPECT_EQ(score["correct"], 0);
+      EXPECT_EQ(score["unparseable"], score["n"]);
+    }
+    EXPECT_DOUBLE_EQ(s["groups"]["overall"]["acc_pct"].get<double>(), 0.0);
+  }
+}
+
+TEST(EvalRun, EgoOnlySendsOneImageAndTheOthersTwo) {
+  ModelServer server(perfect);
+  auto o = run_options(server, "images", evalrun::Task::Cdqa);
+  o.conditions = {"ego_only"};
+  o.limit = 3;
+  const auto r = evalrun::run_model_eval(o);
+  EXPECT_EQ(r.requests, 3);
+  std::set<std::string> egos;
+  for (const Seen& s : server.seen()) {
+    EXPECT_EQ(s.images.size(), 1u);
+    egos.insert(s.images[0]);
+  }
+  const auto ego_only = server.seen();
+  ModelServer both(perfect);
+  o = run_options(both, "images-valid", evalrun::Task::Cdqa);
+  o.conditions = {"valid"};
+  o.limit = 3;
+  evalrun::run_model_eval(o);
+  for (const Seen& s : both.seen()) {
+    ASSERT_EQ(s.images.size(), 2u);
+    EXPECT_TRUE(egos.count(s.images[0])) << "the ego view is the same image under both conditions";
+    EXPECT_NE(s.images[0], s.images[1]);
+  }
+  // A --limit run is scored over its frames only: 3 frames' eligible items, all right.
+  EXPECT_EQ(r.scores["conditions"]["ego_only"]["groups"]["overall"]["acc_pct"], 100.0);
+  EXPECT_LE(r.scores["conditions"]["ego_only"]["groups"]["overall"]["n"].get<int>(), 3 * 5);
+  // CP ego-only too; blank sends a black frame of the roadside image's size.
+  ModelServer cp(perfect);
+  o = run_options(cp, "images-cp", evalrun::Task::Cp);
+  o.conditions = {"ego_only", "blank"};
+  o.limit = 2;
+  evalrun::run_model_eval(o);
+  int one = 0, two = 0;
+  for (const Seen& s : cp.seen()) (s.images.size() == 1 ? one : two) += 1;
+  EXPECT_EQ(one, 2);
+  EXPECT_EQ(two, 2);
+}
+
+TEST(EvalRun, ResumeAsksOnlyWhatIsNotStoredAndRefusesAnotherModel) {
+  ModelServer server(perfect);
+  auto o = run_options(server, "resume", evalrun::Task::Cdqa);
+  o.limit = 4;
+  const auto first = evalrun::run_model_eval(o);
+  EXPECT_EQ(first.sent, 16);
+  o.limit = 0;
+  const auto second = evalrun::run_model_eval(o);
+  EXPECT_EQ(second.stored, 16);
+  EXPECT_EQ(second.sent, second.requests - 16);
+  EXPECT_EQ(server.requests(), second.requests);
+  const auto third = evalrun::run_model_eval(o);
+  EXPECT_EQ(third.sent, 0);
+  EXPECT_EQ(third.scores, second.scores);
+  o.client.model = "m";
+  EXPECT_THROW(evalrun::run_model_eval(o), std::runtime_error);
+}
+
+TEST(EvalRun, KilledRunResumesWithoutAskingStoredAnswersAgain) {
+  ModelServer server([](const Seen& s) {
+    Reply r = perfect(s);
+    r.delay_ms = 40;
+    return r;
+  });
+  const fs::path dir = testing::temp_dir("eval-run-kill");
+  const fs::path out = dir / "run";
+  const std::vector<std::string> args = {"eval", "run", "--release", release().string(), "--task", "cdqa",
+                                         "--model", "Qwen/Qwen3-VL-32B-Instruct", "--vlm-url", server.url(),
+                                         "--max-in-flight", "4", "--out", out.string()};
+  const pid_t pid = testing::spawn_covlm(args, dir / "first.log");
+  // Kill it once some answers are committed and others are in flight.
+  int stored = 0;
+  for (int i = 0; i < 400 && stored < 30; ++i) {
+    std::this_thread::sleep_for(20ms);
+    if (!fs::exists(out / "run.db")) continue;
+    try {
+      db::Connection c(out / "run.db", db::Connection::ReadOnly{});
+      db::Statement s(c, "SELECT COUNT(*) FROM eval_answers");
+      stored = s.step() ? s.integer(0) : 0;
+    } catch (const std::exception&) {
+    }
+  }
+  ::kill(pid, SIGKILL);
+  EXPECT_EQ(testing::wait_exit(pid), 128 + SIGKILL);
+  ASSERT_GE(stored, 30);
+  std::set<std::string> stored_bodies;
+  {
+    db::Connection c(out / "run.db", db::Connection::ReadOnly{});
+    db::Statement s(c, "SELECT prompt_sha256 FROM request_cache WHERE status = 'ok'");
+    while (s.step()) stored_bodies.insert(s.text(0));
+  }
+  ASSERT_GE(stored_bodies.size(), 30u);
+  ASSERT_LT(stored_bodies.size(), oracle().cdqa_rows);
+  const int before = server.requests();
+  const pid_t again = testing::spawn_covlm(args, dir / "second.log");
+  EXPECT_EQ(testing::wait_exit(again), 0) << testing::slurp(dir / "second.log");
+  const auto seen = server.seen();
+  int resent = 0;
+  for (size_t i = static_cast<size_t>(before); i < seen.size(); ++i) resent += stored_bodies.count(seen[i].body_sha256) ? 1 : 0;
+  EXPECT_EQ(resent, 0) << "a stored answer was asked again";
+  EXPECT_EQ(static_cast<size_t>(server.requests() - before) + stored_bodies.size(), oracle().cdqa_rows);
+  const json scores = json::parse(testing::slurp(out / "scores.json"));
+  EXPECT_EQ(scores["report"]["conditions"]["valid"]["groups"]["overall"]["acc_pct"], 100.0);
+}
+
+TEST(EvalRun, ReportPrintsBothTablesAndDrawsTheFigures) {
+  ModelServer server(perfect);
+  ModelServer bad(garbage);
+  bad.set_served({"Qwen/Qwen3-VL-32B-Instruct"});
+  const auto a = run_options(server, "report-a", evalrun::Task::Cdqa);
+  const auto b = run_options(server, "report-b", evalrun::Task::Cp);
+  auto c = run_options(bad, "report-c", evalrun::Task::Cdqa);
+  evalrun::run_model_eval(a);
+  evalrun::run_model_eval(b);
+  evalrun::run_model_eval(c);
+  const fs::path out = testing::temp_dir("eval-report") / "report";
+  int code = 0;
+  const std::string printed = testing::run_covlm(
+      "eval report '" + a.out.string() + "' '" + b.out.string() + "' '" + c.out.string() + "' --out '" + out.string() + "'",
+      &code);
+  ASSERT_EQ(code, 0) << printed;
+  EXPECT_NE(printed.find("## CDQA"), std::string::npos);
+  EXPECT_NE(printed.find("## CP"), std::string::npos);
+  EXPECT_NE(printed.find("| served-qwen3-vl (report-a) | 100.0 |"), std::string::npos) << printed;
+  const json j = json::parse(testing::slurp(out / "report.json"));
+  EXPECT_EQ(j["runs"].size(), 3u);
+  for (const char* f : {"figures/cdqa_accuracy_by_condition.png", "figures/cp_l2_by_horizon.png", "figures/cp_fde_by_condition.png"}) {
+    const cv::Mat img = cv::imread((out / f).string());
+    ASSERT_FALSE(img.empty()) << f;
+    EXPECT_EQ(img.cols, 1100);
+    // Something was drawn besides the white canvas.
+    EXPECT_LT(cv::mean(img)[0], 254.0) << f;
+  }
+  // A folder that is not a run is refused, naming the file.
+  const std::string refused = testing::run_covlm("eval report '" + release().string() + "' --out '" + out.string() + "'", &code);
+  EXPECT_NE(code, 0);
+  EXPECT_NE(refused.find("run.json"), std::string::npos) << refused;
+}
+
+}  // namespace
+}  // namespace covlm

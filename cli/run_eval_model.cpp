@@ -46,8 +46,8 @@ int RunEvalModel(int argc, char** argv) {
   app.add_option("--extra-body", c.extra_body, "JSON object merged into every request body (not model or messages)");
   app.add_option("--give-up-after", c.give_up_after_s, "seconds every server may fail before the run stops (0: never)")
       ->capture_default_str()->check(Finite(0, 1e7));
-  app.add_option("--encode-threads", o.encode_threads, "threads encoding images ahead of the requests")
-      ->capture_default_str()->check(Finite(1, 64));
+  app.add_option("--encode-threads", o.encode_threads, "threads encoding images ahead of the requests (0: one per core)")
+      ->capture_default_str()->check(Finite(0, 64));
   app.add_flag("--skip-preflight", skip_preflight, "do not check GET /v1/models first");
   CLI11_PARSE(app, argc, argv);
   o.task = evalrun::parse_task(task);
@@ -59,10 +59,10 @@ int RunEvalModel(int argc, char** argv) {
     const evalrun::RunReport r = evalrun::run_model_eval(o);
     std::fprintf(stderr,
                  "eval run %s: %lld request(s): %lld stored before, %lld sent (%lld failed), %lld not started; "
-                 "%zu image encoding(s) for %zu image(s); %.1f s\n",
+                 "%zu image(s): %zu sent as they are, %zu encoding(s); %.1f s\n",
                  task.c_str(), static_cast<long long>(r.requests), static_cast<long long>(r.stored),
                  static_cast<long long>(r.sent), static_cast<long long>(r.failed), static_cast<long long>(r.not_started),
-                 r.image_encodings, r.source_images, r.seconds);
+                 r.source_images, r.images_sent_as_is, r.image_encodings, r.seconds);
     std::fwrite(r.markdown.data(), 1, r.markdown.size(), stdout);
     if (!r.gave_up.empty()) {
       std::fprintf(stderr, "eval run: gave up (%s); rerun the same command to ask for the rest\n", r.gave_up.c_str());

@@ -3,6 +3,7 @@
 // a model that answers every question right, one that answers garbage, a run killed and resumed,
 // and what each condition sends.
 #include "tests/model_server.h"
+#include "tests/loopback_eval_model.h"
 
 #include <gtest/gtest.h>
 
@@ -10,11 +11,9 @@
 
 #include <set>
 
-#include "builder/vlm/image_encoding.h"
 #include "db/eval_run_db.h"
 #include "eval/cdqa_eval.h"
 #include "eval/cp_eval.h"
-#include "eval/run/cdqa_prompt.h"
 #include "eval/run/eval_report.h"
 #include "eval/run/eval_run.h"
 #include "exports/release.h"
@@ -64,55 +63,14 @@ std::vector<json> rows(const fs::path& p) {
   return out;
 }
 
-// What the perfect model knows: each CDQA prompt text's sample and each CP ego image's sample,
-// and the references.
-struct Oracle {
-  std::map<std::string, std::string> cdqa_sample_of_text;
-  std::map<std::string, json> cdqa_answers;  // sample -> {task: answer}
-  std::map<std::string, std::string> cp_sample_of_ego;
-  std::map<std::string, json> cp_answer;  // sample -> {command, waypoints}
-  size_t cdqa_rows = 0, cp_rows = 0;
-};
-
-const Oracle& oracle() {
-  static const Oracle o = [] {
-    Oracle k;
-    for (const json& b : rows(release() / "cdqa_eval/prompts.jsonl")) {
-      ++k.cdqa_rows;
-      const std::string text = evalrun::cdqa_prompt_text(b, "test");
-      const auto [it, fresh] = k.cdqa_sample_of_text.emplace(text, b["sample_id"]);
-      // The same text for two samples would make the oracle ambiguous.
-      if (!fresh && it->second != b["sample_id"]) throw std::runtime_error("two samples render the same prompt");
-    }
-    for (const json& r : rows(release() / "cdqa_eval/references.jsonl"))
-      k.cdqa_answers[r["sample_id"]][r["task"].get<std::string>()] = r["answer"].is_null() ? json("N/A") : r["answer"];
-    for (const json& r : rows(release() / "cp_eval/references.jsonl"))
-      k.cp_answer[r["sample_id"]] = {{"command", r["command"]}, {"waypoints", r["waypoints"]}};
-    for (const json& p : rows(release() / "cp_eval/prompts.jsonl")) {
-      ++k.cp_rows;
-      const std::string ego = p["ego_image"].get<std::string>().substr(std::string("data/V2X-Seq-SPD/").size());
-      k.cp_sample_of_ego[vlm::encode_image_file(spd_root() / ego, p["image_pixel_budget"]).jpeg_sha256] = p["sample_id"];
-    }
-    return k;
-  }();
+const testing::EvalOracle& oracle() {
+  static const testing::EvalOracle o(release(), spd_root());
   return o;
 }
 
-std::string strip_newline(const std::string& s) { return !s.empty() && s.back() == '\n' ? s.substr(0, s.size() - 1) : s; }
-
 Reply perfect(const Seen& s) {
-  const Oracle& k = oracle();
   Reply r;
-  if (const auto t = k.cdqa_sample_of_text.find(strip_newline(s.text)); t != k.cdqa_sample_of_text.end()) {
-    r.content = "```json\n" + k.cdqa_answers.at(t->second).dump() + "\n```";
-    return r;
-  }
-  if (!s.images.empty())
-    if (const auto e = k.cp_sample_of_ego.find(s.images[0]); e != k.cp_sample_of_ego.end()) {
-      r.content = k.cp_answer.at(e->second).dump();
-      return r;
-    }
-  r.content = "unknown prompt";
+  r.content = oracle().answer(s.text, s.images);
   return r;
 }
 

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <condition_variable>
 #include <fstream>
 #include <map>
 #include <mutex>
@@ -10,9 +11,11 @@
 #include <stdexcept>
 #include <thread>
 
+#include "builder/util/parallel.h"
 #include "builder/util/progress.h"
 #include "builder/util/sha256.h"
 #include "builder/vlm/image_cache.h"
+#include "builder/vlm/jpeg_pass_through.h"
 #include "builder/vlm/preflight.h"
 #include "covlm/version.h"
 #include "db/eval_run_db.h"
@@ -227,7 +230,7 @@ class Runner {
   void run(const vlm::ClientConfig& config) {
     std::vector<size_t> todo;
     std::map<std::string, int> uses;
-    std::set<std::string> sources;
+    std::set<std::string> files;
     for (size_t i = 0; i < jobs_.size(); ++i) {
       const Job& j = jobs_[i];
       if (auto hit = db::lookup_response(db_, j.key); hit && (hit->status == "ok" || hit->status == "truncated")) {
@@ -237,11 +240,11 @@ class Runner {
       todo.push_back(i);
       for (const auto& im : j.images) {
         ++uses[im.key];
-        sources.insert(im.key);
         if (im.blank_like) ++uses[im.file_key];  // the blank is sized from the file's encoding
+        else files.insert(im.file_key);
       }
     }
-    rep_.source_images = sources.size();
+    rep_.source_images = files.size();
     progress_.set_total(static_cast<int64_t>(todo.size()));
     if (todo.empty()) {
       progress_.finish();
@@ -254,7 +257,7 @@ class Runner {
     uses_ = std::move(uses);
     todo_ = std::move(todo);
     const size_t target = static_cast<size_t>(std::max(2 * client_->config().max_in_flight, 4));
-    const int n_workers = std::max(1, o_.encode_threads);
+    const int n_workers = resolve_threads(o_.encode_threads);
     std::vector<std::thread> workers;
     for (int w = 0; w < n_workers; ++w) workers.emplace_back([this, target] { work(target); });
     auto last_release = Clock::now();
@@ -277,15 +280,48 @@ class Runner {
     if (!rep_.gave_up.empty())
       progress_.note("eval run: stopped: " + rep_.gave_up + "; what arrived is stored, a rerun asks for the rest");
     rep_.image_encodings = cache_.encode_count();
+    rep_.images_sent_as_is = sent_as_is_;
     progress_.finish();
   }
 
  private:
+  // A held image is reused as is; a file is sent as its own bytes when it already fits
+  // (jpeg_pass_through.h: the release's views), else encoded once through the cache.
   vlm::ImageCache::Image get(const ImageSpec& im, int64_t budget) {
-    vlm::ImageCache::Image img = cache_.get_file(im.path, budget);
+    {
+      // One worker prepares a key; another that needs it meanwhile waits for it.
+      std::unique_lock<std::mutex> l(m_);
+      cv_.wait(l, [&] { return !preparing_.count(im.key); });
+      if (const auto it = held_.find(im.key); it != held_.end()) return it->second;
+      preparing_.insert(im.key);
+    }
+    struct Done {
+      Runner& r;
+      const std::string& key;
+      ~Done() {
+        {
+          std::lock_guard<std::mutex> l(r.m_);
+          r.preparing_.erase(key);
+        }
+        r.cv_.notify_all();
+      }
+    } done{*this, im.key};
+    vlm::ImageCache::Image img;
     if (im.blank_like) {
-      hold(im.file_key, img);
-      img = cache_.get_blank(img->width, img->height);
+      ImageSpec file(im.path);
+      file.key = file.file_key = im.file_key;
+      const vlm::ImageCache::Image base = get(file, budget);
+      img = cache_.get_blank(base->width, base->height);
+      std::lock_guard<std::mutex> l(m_);
+      blanks_.emplace(std::make_pair(img->width, img->height), img);  // a few kB each: kept for the run
+    } else {
+      const std::string bytes = read_file_bytes(im.path);
+      if (auto same = vlm::pass_through_jpeg(bytes, budget)) {
+        img = std::make_shared<const vlm::EncodedImage>(std::move(*same));
+        ++sent_as_is_;
+      } else {
+        img = cache_.get_bytes(bytes, budget);
+      }
     }
     hold(im.key, img);
     return img;
@@ -390,9 +426,13 @@ class Runner {
   std::atomic<size_t> next_{0};
   std::atomic<int> workers_done_{0};
   std::atomic<bool> stop_{false};
+  std::atomic<size_t> sent_as_is_{0};
   std::mutex m_;
   std::map<std::string, int> uses_;
   std::map<std::string, vlm::ImageCache::Image> held_;
+  std::set<std::string> preparing_;
+  std::map<std::pair<int, int>, vlm::ImageCache::Image> blanks_;
+  std::condition_variable cv_;
   std::vector<std::string> errors_;
 
  public:

@@ -41,7 +41,7 @@ struct RunOptions {
   int64_t limit = 0;               // the first N frames of the prompts file (0: every frame)
   std::string split = "val";       // what the evaluators score ("" for all)
   bool preflight = true;           // GET /v1/models on each server first
-  int encode_threads = 2;          // image encoding ahead of the event loop
+  int encode_threads = 0;          // image encoding ahead of the event loop (0: one per core)
   double progress_interval_s = 10;
   FILE* log = stderr;
 };
@@ -53,8 +53,9 @@ struct RunReport {
   int64_t failed = 0;        // of those, no usable answer (http, transport, bad response)
   int64_t not_started = 0;   // the client gave up before these were answered
   std::string gave_up;       // why ("" when it did not)
-  size_t image_encodings = 0;
-  size_t source_images = 0;  // distinct (source file, budget) pairs the sent requests show
+  size_t image_encodings = 0;    // decoded, resized and encoded (a black frame once per size)
+  size_t images_sent_as_is = 0;  // files already fit to send: their own bytes (the CDQA views)
+  size_t source_images = 0;      // distinct (source file, budget) pairs the sent requests show
   double seconds = 0;
   std::vector<std::string> served_models;  // what the server said answered
   nlohmann::json scores;     // the evaluator's JSON report

@@ -1,0 +1,188 @@
+// `covlm eval run` against a loopback model that answers every question right after --delay-ms
+// (tests/loopback_eval_model.h), --in-flight requests at a time: CDQA and CP on a release from
+// scratch (bundles per second against the ideal, in_flight / delay), image encodings per image
+// the run shows, and what a resume costs (the same run again with every answer stored, and a
+// run killed half way through: only the rest is asked). One line per figure.
+//
+//   ./build/bench_eval --release sample/release --spd sample/V2X-Seq-SPD
+//
+// With --serve PORT it only plays the model on 127.0.0.1:PORT until killed, for trying
+// `covlm eval run --vlm-url http://127.0.0.1:PORT` by hand.
+#include "eval/run/eval_run.h"
+#include "builder/util/sha256.h"
+#include "builder/vlm/base64.h"
+#include "tests/loopback_eval_model.h"
+
+#include <CLI/CLI.hpp>
+#include <httplib.h>
+#include <simdjson.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <thread>
+
+namespace {
+namespace fs = std::filesystem;
+using nlohmann::json;
+using Clock = std::chrono::steady_clock;
+
+class LoopbackModel {
+ public:
+  LoopbackModel(const covlm::testing::EvalOracle& oracle, int delay_ms, int port) : oracle_(oracle), delay_ms_(delay_ms) {
+    server_.new_task_queue = [] { return new httplib::ThreadPool(96); };
+    server_.set_tcp_nodelay(true);
+    server_.Get("/v1/models", [](const httplib::Request&, httplib::Response& res) {
+      res.set_content(R"({"object":"list","data":[{"id":"loopback-perfect","object":"model"}]})", "application/json");
+    });
+    server_.Post("/v1/chat/completions", [this](const httplib::Request& req, httplib::Response& res) {
+      const auto t0 = Clock::now();
+      ++requests_;
+      // simdjson: a CDQA body is two data URLs of a few hundred kB; parsing them with a slower
+      // parser would make the loopback server, not the client, the thing measured.
+      std::string text;
+      std::vector<std::string> images;
+      {
+        thread_local simdjson::dom::parser parser;
+        simdjson::dom::element body;
+        if (!parser.parse(req.body).get(body)) {
+          simdjson::dom::array content;
+          if (!body["messages"].at(0)["content"].get_array().get(content))
+            for (simdjson::dom::element p : content) {
+              std::string_view type, value;
+              if (p["type"].get_string().get(type)) continue;
+              if (type == "text" && !p["text"].get_string().get(value)) text += std::string(value) + "\n";
+              if (type == "image_url" && !p["image_url"]["url"].get_string().get(value)) {
+                const auto bytes = covlm::vlm::base64_decode(value.substr(value.find(',') + 1));
+                images.push_back(bytes ? covlm::sha256_hex(*bytes) : "");
+              }
+            }
+        }
+      }
+      const std::string content = oracle_.answer(text, images);
+      // The answer takes delay_ms from arrival, whatever the decoding above cost.
+      std::this_thread::sleep_until(t0 + std::chrono::milliseconds(delay_ms_));
+      res.set_content(json{{"id", "x"},
+                           {"object", "chat.completion"},
+                           {"model", "loopback-perfect"},
+                           {"choices", {{{"index", 0}, {"message", {{"role", "assistant"}, {"content", content}}},
+                                         {"finish_reason", "stop"}}}},
+                           {"usage", {{"prompt_tokens", 1000}, {"completion_tokens", 80}}}}
+                          .dump(),
+                      "application/json");
+    });
+    port_ = port > 0 ? (server_.bind_to_port("127.0.0.1", port) ? port : -1) : server_.bind_to_any_port("127.0.0.1");
+    if (port_ < 0) throw std::runtime_error("cannot listen on 127.0.0.1:" + std::to_string(port));
+    thread_ = std::thread([this] { server_.listen_after_bind(); });
+    while (!server_.is_running()) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
+  ~LoopbackModel() {
+    server_.stop();
+    thread_.join();
+  }
+  std::string url() const { return "http://127.0.0.1:" + std::to_string(port_); }
+  int requests() const { return requests_; }
+
+ private:
+  const covlm::testing::EvalOracle& oracle_;
+  int delay_ms_;
+  httplib::Server server_;
+  int port_ = 0;
+  std::thread thread_;
+  std::atomic<int> requests_{0};
+};
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"covlm eval run against a loopback model"};
+  fs::path release, spd, keep;
+  int delay_ms = 200, in_flight = 32, serve = 0, encode_threads = 0;
+  app.add_option("--release", release, "a release (covlm export)")->required()->check(CLI::ExistingDirectory);
+  app.add_option("--spd", spd, "its V2X-Seq-SPD root (the CP images)")->required()->check(CLI::ExistingDirectory);
+  app.add_option("--delay-ms", delay_ms, "server time per answer")->capture_default_str();
+  app.add_option("--in-flight", in_flight, "requests in flight")->capture_default_str();
+  app.add_option("--encode-threads", encode_threads, "image encoding threads (0: one per core)")->capture_default_str();
+  app.add_option("--keep", keep, "keep the run folders here (default: a temporary folder, removed)");
+  app.add_option("--serve", serve, "only play the model on this port until killed");
+  CLI11_PARSE(app, argc, argv);
+  try {
+    const covlm::testing::EvalOracle oracle(release, spd);
+    LoopbackModel model(oracle, delay_ms, serve);
+    if (serve > 0) {
+      std::printf("loopback model loopback-perfect on %s (%d ms per answer); Ctrl-C stops it\n", model.url().c_str(), delay_ms);
+      std::fflush(stdout);
+      while (true) std::this_thread::sleep_for(std::chrono::seconds(60));
+    }
+    const fs::path root = keep.empty() ? fs::temp_directory_path() / ("covlm-bench-eval-" + std::to_string(getpid())) : keep;
+    fs::create_directories(root);
+    auto options = [&](covlm::evalrun::Task task, const std::string& name) {
+      covlm::evalrun::RunOptions o;
+      o.release = release;
+      o.spd_root = spd;
+      o.task = task;
+      o.out = root / name;
+      fs::remove_all(o.out);
+      o.client.base_urls = {model.url()};
+      o.client.model = "loopback-perfect";
+      o.client.max_in_flight = in_flight;
+      o.client.total_timeout_s = 60;
+      o.encode_threads = encode_threads;
+      o.log = nullptr;
+      return o;
+    };
+    const double ideal_rate = in_flight * 1000.0 / delay_ms;
+    int64_t cdqa_requests = 0;
+    for (const auto task : {covlm::evalrun::Task::Cdqa, covlm::evalrun::Task::Cp}) {
+      const std::string name = covlm::evalrun::task_name(task);
+      const auto o = options(task, name);
+      const auto t0 = Clock::now();
+      const auto r = covlm::evalrun::run_model_eval(o);
+      if (task == covlm::evalrun::Task::Cdqa) cdqa_requests = r.requests;
+      const double s = std::chrono::duration<double>(Clock::now() - t0).count();
+      // The ideal: full waves of in_flight answers, each delay_ms, nothing else.
+      const double ideal_s = std::ceil(static_cast<double>(r.sent) / in_flight) * delay_ms / 1000.0;
+      std::printf("%s: %lld requests (%lld failed) in %.2f s: %.1f bundles/s; ideal %.1f/s (%.2f s): %.1f %% of ideal\n",
+                  name.c_str(), static_cast<long long>(r.sent), static_cast<long long>(r.failed), s, static_cast<double>(r.sent) / s, ideal_rate,
+                  ideal_s, 100.0 * ideal_s / s);
+      // Each (file, budget) once: sent as it is or encoded; black frames count one encoding per size.
+      std::printf("%s: %zu images shown (file, budget): %zu sent as they are, %zu encodings: %.2f per image\n",
+                  name.c_str(), r.source_images, r.images_sent_as_is, r.image_encodings,
+                  r.source_images ? static_cast<double>(r.images_sent_as_is + r.image_encodings) /
+                                        static_cast<double>(r.source_images)
+                                  : 0.0);
+      const json& valid = r.scores["conditions"]["valid"];
+      if (task == covlm::evalrun::Task::Cdqa)
+        std::printf("%s: valid Overall %.1f %% (the model is perfect: 100 expected)\n", name.c_str(),
+                    valid["groups"]["overall"].value("acc_pct", -1.0));
+      else
+        std::printf("%s: valid FDE %.3f m, Parse %.1f %% (the model is perfect: 0 and 100 expected)\n", name.c_str(),
+                    valid.value("fde_m", -1.0), valid.value("parse_pct", -1.0));
+      const auto t1 = Clock::now();
+      const auto again = covlm::evalrun::run_model_eval(o);
+      const double rs = std::chrono::duration<double>(Clock::now() - t1).count();
+      std::printf("%s: resume with every answer stored: %lld sent, %lld stored, %.3f s (%.2f ms per stored answer)\n",
+                  name.c_str(), static_cast<long long>(again.sent), static_cast<long long>(again.stored), rs,
+                  again.stored ? 1000.0 * rs / static_cast<double>(again.stored) : 0.0);
+    }
+    // A run stopped half way (--limit) and resumed: the second half only.
+    auto half = options(covlm::evalrun::Task::Cdqa, "cdqa-half");
+    half.limit = cdqa_requests / 4 / 2;  // four conditions per frame
+    covlm::evalrun::run_model_eval(half);
+    half.limit = 0;
+    const int before = model.requests();
+    const auto t2 = Clock::now();
+    const auto rest = covlm::evalrun::run_model_eval(half);
+    const double hs = std::chrono::duration<double>(Clock::now() - t2).count();
+    std::printf("cdqa: resume after half the frames: %lld stored, %lld sent (server saw %d), %.2f s\n",
+                static_cast<long long>(rest.stored), static_cast<long long>(rest.sent), model.requests() - before, hs);
+    if (keep.empty()) fs::remove_all(root);
+  } catch (const std::exception& e) {
+    std::fprintf(stderr, "bench_eval: %s\n", e.what());
+    return 1;
+  }
+  return 0;
+}

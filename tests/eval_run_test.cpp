@@ -11,6 +11,7 @@
 
 #include <set>
 
+#include "builder/vlm/jpeg_pass_through.h"
 #include "db/eval_run_db.h"
 #include "eval/cdqa_eval.h"
 #include "eval/cp_eval.h"
@@ -315,6 +316,40 @@ TEST(EvalRun, ReportPrintsBothTablesAndDrawsTheFigures) {
   const std::string refused = testing::run_covlm("eval report '" + release().string() + "' --out '" + out.string() + "'", &code);
   EXPECT_NE(code, 0);
   EXPECT_NE(refused.find("run.json"), std::string::npos) << refused;
+}
+
+}  // namespace
+}  // namespace covlm
+
+namespace covlm {
+namespace {
+
+std::string jpeg_of(int w, int h) {
+  std::vector<uchar> buf;
+  cv::imencode(".jpg", cv::Mat(h, w, CV_8UC3, cv::Scalar(10, 200, 30)), buf);
+  return std::string(buf.begin(), buf.end());
+}
+
+TEST(JpegPassThrough, OnlyAJpegThatAlreadyFitsIsSentAsItIs) {
+  const std::string fits = jpeg_of(320, 192);
+  const auto size = vlm::read_jpeg_size(fits);
+  ASSERT_TRUE(size);
+  EXPECT_EQ(size->width, 320);
+  EXPECT_EQ(size->height, 192);
+  const auto same = vlm::pass_through_jpeg(fits, 262144);
+  ASSERT_TRUE(same);
+  EXPECT_EQ(same->jpeg_sha256, sha256_hex(fits));
+  EXPECT_EQ(*vlm::base64_decode(same->base64()), fits);
+  EXPECT_FALSE(vlm::pass_through_jpeg(fits, 320 * 160));     // over the budget: resized
+  EXPECT_FALSE(vlm::pass_through_jpeg(jpeg_of(330, 200), 262144));  // off the 32-pixel grid
+  std::string exif = fits;  // an APP1 Exif segment right after SOI
+  const std::string app1 = std::string("\xFF\xE1\x00\x0A", 4) + std::string("Exif\0\0", 6) + "MM";
+  exif.insert(2, app1);
+  ASSERT_TRUE(vlm::read_jpeg_size(exif));
+  EXPECT_TRUE(vlm::read_jpeg_size(exif)->exif);
+  EXPECT_FALSE(vlm::pass_through_jpeg(exif, 262144));
+  EXPECT_FALSE(vlm::read_jpeg_size("not a jpeg"));
+  EXPECT_FALSE(vlm::read_jpeg_size(fits.substr(0, 20)));
 }
 
 }  // namespace

@@ -13,7 +13,9 @@
 
 #include <nlohmann/json.hpp>
 
+#include "builder/util/sha256.h"
 #include "builder/vlm/image_encoding.h"
+#include "builder/vlm/jpeg_pass_through.h"
 #include "eval/run/cdqa_prompt.h"
 
 namespace covlm::testing {
@@ -37,7 +39,11 @@ class EvalOracle {
     for (const json& p : rows(release / "cp_eval/prompts.jsonl")) {
       ++cp_rows;
       const std::string ego = p["ego_image"].get<std::string>().substr(prefix.size());
-      cp_sample_of_ego_[vlm::encode_image_file(spd_root / ego, p["image_pixel_budget"]).jpeg_sha256] = p["sample_id"];
+      // As the run sends it: its own bytes when it already fits, else encoded.
+      const std::string bytes = read_file_bytes(spd_root / ego);
+      const auto same = vlm::pass_through_jpeg(bytes, p["image_pixel_budget"]);
+      cp_sample_of_ego_[same ? same->jpeg_sha256 : vlm::encode_image_bytes(bytes, p["image_pixel_budget"]).jpeg_sha256] =
+          p["sample_id"];
     }
   }
 

@@ -7,7 +7,7 @@
 //   ./build/bench_eval --release sample/release --spd sample/V2X-Seq-SPD
 //
 // With --serve PORT it only plays the model on 127.0.0.1:PORT until killed, for trying
-// `covlm eval run --vlm-url http://127.0.0.1:PORT` by hand.
+// `covlm eval run --vlm-url http://127.0.0.1:PORT` by hand (--garbage-pct, --name: a worse model).
 #include "eval/run/eval_run.h"
 #include "builder/util/sha256.h"
 #include "builder/vlm/base64.h"
@@ -32,11 +32,12 @@ using Clock = std::chrono::steady_clock;
 
 class LoopbackModel {
  public:
-  LoopbackModel(const covlm::testing::EvalOracle& oracle, int delay_ms, int port) : oracle_(oracle), delay_ms_(delay_ms) {
+  LoopbackModel(const covlm::testing::EvalOracle& oracle, int delay_ms, int port, double garbage_pct, std::string name)
+      : oracle_(oracle), delay_ms_(delay_ms), garbage_pct_(garbage_pct), name_(std::move(name)) {
     server_.new_task_queue = [] { return new httplib::ThreadPool(96); };
     server_.set_tcp_nodelay(true);
-    server_.Get("/v1/models", [](const httplib::Request&, httplib::Response& res) {
-      res.set_content(R"({"object":"list","data":[{"id":"loopback-perfect","object":"model"}]})", "application/json");
+    server_.Get("/v1/models", [this](const httplib::Request&, httplib::Response& res) {
+      res.set_content(json{{"object", "list"}, {"data", {{{"id", name_}, {"object", "model"}}}}}.dump(), "application/json");
     });
     server_.Post("/v1/chat/completions", [this](const httplib::Request& req, httplib::Response& res) {
       const auto t0 = Clock::now();
@@ -62,12 +63,15 @@ class LoopbackModel {
             }
         }
       }
-      const std::string content = oracle_.answer(text, images);
+      // A fixed share of the prompts (by their content) gets a useless answer.
+      const std::string h = covlm::sha256_hex(text + (images.empty() ? "" : images.back()));
+      const bool garbage = static_cast<double>(std::stoul(h.substr(0, 4), nullptr, 16) % 10000) < garbage_pct_ * 100;
+      const std::string content = garbage ? "I cannot tell from these images." : oracle_.answer(text, images);
       // The answer takes delay_ms from arrival, whatever the decoding above cost.
       std::this_thread::sleep_until(t0 + std::chrono::milliseconds(delay_ms_));
       res.set_content(json{{"id", "x"},
                            {"object", "chat.completion"},
-                           {"model", "loopback-perfect"},
+                           {"model", name_},
                            {"choices", {{{"index", 0}, {"message", {{"role", "assistant"}, {"content", content}}},
                                          {"finish_reason", "stop"}}}},
                            {"usage", {{"prompt_tokens", 1000}, {"completion_tokens", 80}}}}
@@ -89,6 +93,8 @@ class LoopbackModel {
  private:
   const covlm::testing::EvalOracle& oracle_;
   int delay_ms_;
+  double garbage_pct_;
+  std::string name_;
   httplib::Server server_;
   int port_ = 0;
   std::thread thread_;
@@ -101,6 +107,8 @@ int main(int argc, char** argv) {
   CLI::App app{"covlm eval run against a loopback model"};
   fs::path release, spd, keep;
   int delay_ms = 200, in_flight = 32, serve = 0, encode_threads = 0;
+  double garbage_pct = 0;
+  std::string served_name = "loopback-perfect";
   app.add_option("--release", release, "a release (covlm export)")->required()->check(CLI::ExistingDirectory);
   app.add_option("--spd", spd, "its V2X-Seq-SPD root (the CP images)")->required()->check(CLI::ExistingDirectory);
   app.add_option("--delay-ms", delay_ms, "server time per answer")->capture_default_str();
@@ -108,12 +116,15 @@ int main(int argc, char** argv) {
   app.add_option("--encode-threads", encode_threads, "image encoding threads (0: one per core)")->capture_default_str();
   app.add_option("--keep", keep, "keep the run folders here (default: a temporary folder, removed)");
   app.add_option("--serve", serve, "only play the model on this port until killed");
+  app.add_option("--garbage-pct", garbage_pct, "with --serve: answer this share of the prompts with garbage");
+  app.add_option("--name", served_name, "with --serve: the model name served")->capture_default_str();
   CLI11_PARSE(app, argc, argv);
   try {
     const covlm::testing::EvalOracle oracle(release, spd);
-    LoopbackModel model(oracle, delay_ms, serve);
+    LoopbackModel model(oracle, delay_ms, serve, serve > 0 ? garbage_pct : 0.0, serve > 0 ? served_name : "loopback-perfect");
     if (serve > 0) {
-      std::printf("loopback model loopback-perfect on %s (%d ms per answer); Ctrl-C stops it\n", model.url().c_str(), delay_ms);
+      std::printf("loopback model %s on %s (%d ms per answer, %.0f %% garbage); Ctrl-C stops it\n", served_name.c_str(),
+                  model.url().c_str(), delay_ms, garbage_pct);
       std::fflush(stdout);
       while (true) std::this_thread::sleep_for(std::chrono::seconds(60));
     }

@@ -63,9 +63,10 @@ std::string row(const std::vector<std::string>& cells) {
   return s + "\n";
 }
 
-std::string rule(size_t n) {
+// The first `text` columns left-aligned, the numbers right-aligned.
+std::string rule(size_t n, size_t text = 1) {
   std::string s = "|";
-  for (size_t i = 0; i < n; ++i) s += i == 0 ? "---|" : "---:|";
+  for (size_t i = 0; i < n; ++i) s += i < text ? "---|" : "---:|";
   return s + "\n";
 }
 
@@ -150,7 +151,7 @@ CpBuilt cp_section(const std::vector<const RunSummary*>& runs, const std::vector
           "waypoints and stay in every denominator.\n\n";
   b.md += row({"Model", "Roadside input", "0.5 s", "1.0 s", "1.5 s", "2.0 s", "2.5 s", "FDE", "Delta FDE", "Acc.", "Bal.",
                "Parse %", "n"}) +
-          rule(13);
+          rule(13, 2);
   for (size_t i = 0; i < runs.size(); ++i) {
     ChartSeries fde{names[i], {}};
     for (std::string_view c : eval::kConditions) {
@@ -207,7 +208,7 @@ ReportFiles write_report(const std::vector<fs::path>& dirs, const fs::path& out)
   if (manifests.size() > 1)
     f.markdown += "**Warning: these runs are on " + std::to_string(manifests.size()) +
                   " different releases (manifest hashes differ); their numbers are not comparable.**\n\n";
-  f.markdown += row({"Model", "Task", "Asked for", "Release manifest", "Frames", "Decoding", "Run"}) + rule(7);
+  f.markdown += row({"Model", "Task", "Asked for", "Release manifest", "Frames", "Decoding", "Run"}) + rule(7, 7);
   json runs_json = json::array();
   for (size_t i = 0; i < runs.size(); ++i) {
     const json& r = runs[i].run;

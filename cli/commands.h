@@ -12,5 +12,7 @@ int RunReview(int argc, char** argv);
 int RunAudit(int argc, char** argv);
 int RunEval(int argc, char** argv);
 int RunDrafts(int argc, char** argv);
+int RunEvalModel(int argc, char** argv);   // covlm eval run
+int RunEvalReport(int argc, char** argv);  // covlm eval report
 
 }  // namespace covlm::cli

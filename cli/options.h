@@ -7,9 +7,28 @@
 
 #include <cmath>
 #include <cstdlib>
+#include <sstream>
 #include <string>
+#include <vector>
+
+#include "builder/layers/layer.h"
 
 namespace covlm::cli {
+
+// "L2,L4" -> the layers, for `option`; an unknown or undrafted name is a usage error.
+inline std::vector<Layer> drafted_layer_list(const std::string& csv, const char* option) {
+  std::vector<Layer> out;
+  std::stringstream ss(csv);
+  for (std::string name; std::getline(ss, name, ',');) {
+    if (name.empty()) continue;
+    const auto l = parse_layer(name);
+    if (!l || !is_drafted_layer(name))
+      throw CLI::ValidationError(option, "'" + name + "' is not a drafted layer (expected a list of L2, L3, L4)");
+    out.push_back(*l);
+  }
+  if (out.empty()) throw CLI::ValidationError(option, "expected a list of L2, L3, L4");
+  return out;
+}
 
 // The number written in full, finite, in [lo, hi]. Works for integer options too (CLI11 then
 // rejects a fraction when converting).

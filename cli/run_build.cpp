@@ -4,7 +4,6 @@
 #include <sstream>
 
 #include "builder/build.h"
-#include "builder/layers/layer.h"
 #include "cli/commands.h"
 #include "cli/options.h"
 #include "db/work_db.h"
@@ -41,7 +40,7 @@ int RunBuild(int argc, char** argv) {
                  "(default: the rule stages; with --drafter, all six)");
   app.add_option("--split-file", o.split_file, "sequence split (default: the official V2X-Seq-SPD split)")
       ->check(CLI::ExistingFile);
-  app.add_option("--rules", o.rules_file, "rules file (default: templates/rules-v1.json)")->check(CLI::ExistingFile);
+  app.add_option("--rules", o.rules_file, "rules file (default: templates/rules-v2.json)")->check(CLI::ExistingFile);
   app.add_option("--templates", o.templates_dir, "templates folder (default: the toolkit's)")
       ->check(CLI::ExistingDirectory);
   app.add_option("--threads", o.threads, "worker threads (0: one per core); results do not depend on it")
@@ -86,13 +85,7 @@ int RunBuild(int argc, char** argv) {
   g->add_option("--limit", o.drafts.limit, "draft at most this many items in this run")->check(Finite(0, 1e12));
   CLI11_PARSE(app, argc, argv);
 
-  o.drafts.layers.clear();
-  for (const auto& name : split_list(layers)) {
-    const auto l = parse_layer(name);
-    if (!l || !is_drafted_layer(name))
-      throw CLI::ValidationError("--layers", "'" + name + "' is not a drafted layer (expected a list of L2, L3, L4)");
-    o.drafts.layers.push_back(*l);
-  }
+  o.drafts.layers = drafted_layer_list(layers, "--layers");
   o.drafts.preflight = !skip_preflight;
   if (!stages.empty()) o.stages = split_list(stages);
   else if (drafter->count()) o.stages = {"keyframes", "evidence", "planning", "cdqa", "drafts", "checks"};

@@ -7,6 +7,7 @@
 
 #include "builder/drafts/batch.h"
 #include "cli/commands.h"
+#include "cli/dispatch.h"
 #include "cli/options.h"
 #include "db/work_db.h"
 
@@ -30,7 +31,7 @@ int ExportBatch(int argc, char** argv) {
       ->check(CLI::ExistingDirectory);
   auto* model = app.add_option("--model", c.model, "served model name, e.g. Qwen/Qwen3-VL-32B-Instruct");
   auto* g = app.add_option_group("Requests", "as covlm build --drafter http (with --model; default: the recorded ones)");
-  g->add_option("--rules", d.rules_file, "rules file (default: templates/rules-v1.json)")->check(CLI::ExistingFile);
+  g->add_option("--rules", d.rules_file, "rules file (default: templates/rules-v2.json)")->check(CLI::ExistingFile);
   g->add_option("--prompts", d.prompts_file, "prompts file (default: templates/draft-prompts-v1.json)")->check(CLI::ExistingFile);
   g->add_option("--layers", layers, "layers to draft (default: L2,L3,L4)");
   g->add_option("--max-tokens", c.max_tokens, "max_tokens per request")->capture_default_str()->check(Finite(1, 1e6));
@@ -53,10 +54,7 @@ int ExportBatch(int argc, char** argv) {
     d = drafts::recorded_batch_options(work);  // a later round asks as the first did
     d.limit = limit;
   } else {
-    std::stringstream ss(layers.empty() ? "L2,L3,L4" : layers);
-    d.layers.clear();
-    for (std::string x; std::getline(ss, x, ',');)
-      if (!x.empty()) d.layers.push_back(x);
+    d.layers = drafted_layer_list(layers.empty() ? "L2,L3,L4" : layers, "--layers");
   }
   d.work_db = work;
   if (d.spd_root.empty())
@@ -109,22 +107,12 @@ int ImportBatch(int argc, char** argv) {
 }  // namespace
 
 int RunDrafts(int argc, char** argv) {
-  const std::string usage =
-      "usage: covlm drafts export-batch --work W.db --out DIR [--shard-size N] [--model M ...]\n"
-      "       covlm drafts import-batch --work W.db OUTPUT.jsonl|DIR...\n";
-  if (argc < 2) {
-    std::fputs(usage.c_str(), stderr);
-    return 2;
-  }
-  const std::string sub = argv[1];
-  if (sub == "export-batch") return ExportBatch(argc - 1, argv + 1);
-  if (sub == "import-batch") return ImportBatch(argc - 1, argv + 1);
-  if (sub == "--help" || sub == "-h") {
-    std::fputs(usage.c_str(), stdout);
-    return 0;
-  }
-  std::fprintf(stderr, "covlm drafts: unknown sub-command '%s'\n%s", sub.c_str(), usage.c_str());
-  return 2;
+  static constexpr Subcommand kDraftsCommands[] = {
+      {"export-batch", ExportBatch, "the pending drafting requests as OpenAI batch JSONL: --work W.db --out DIR [--shard-size N]"},
+      {"import-batch", ImportBatch, "batch output JSONL back into the work database, checked: --work W.db OUTPUT.jsonl|DIR..."},
+  };
+  return dispatch("covlm drafts", "Drafting through OpenAI batch files (vLLM run-batch, hosted batch APIs).",
+                  kDraftsCommands, argc, argv);
 }
 
 }  // namespace covlm::cli

@@ -96,6 +96,8 @@ constexpr Subcommand kEvalCommands[] = {
     {"cdqa", run_cdqa, "score CDQA predictions: accuracy per task and condition, Overall, Best absent, Delta"},
     {"cp", run_cp, "score CP predictions: L2 at 0.5-3.0 s, FDE, command accuracy, balanced accuracy, Parse %"},
     {"baselines", run_baselines, "the text-only baselines of a release's CDQA prompts"},
+    {"run", RunEvalModel, "run a VLM on a release's CDQA bundles or CP prompts, store its answers, score them"},
+    {"report", RunEvalReport, "the paper's tables and figures for one or more runs side by side"},
 };
 
 }  // namespace

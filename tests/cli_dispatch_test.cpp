@@ -14,8 +14,9 @@ TEST(CliDispatch, EveryGroupListsItsSubcommandsAndExitsTheSameWay) {
     const char* group;
     std::vector<const char*> names;
   };
-  const Case cases[] = {{"", {"synth", "build", "export", "review", "audit", "eval"}},
-                        {"eval", {"cdqa", "cp", "baselines"}},
+  const Case cases[] = {{"", {"synth", "build", "export", "review", "audit", "eval", "drafts"}},
+                        {"eval", {"cdqa", "cp", "baselines", "run", "report"}},
+                        {"drafts", {"export-batch", "import-batch"}},
                         {"audit", {"sample", "adjudicate", "report"}}};
   for (const auto& c : cases) {
     const std::string g = c.group;

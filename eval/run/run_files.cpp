@@ -60,15 +60,20 @@ void finish_run(const RunRecord& record, db::Connection& run_db, RunReport& rep)
   std::vector<json> answers, predictions;
   std::set<std::string> served;
   const fs::path pred_path = record.out / "predictions.jsonl";
+  // The stored answer to this request (another key: an answer to another prompt), listed in
+  // answers.jsonl either way.
+  auto answer_to = [&](const AskedPrompt& q) -> const db::EvalAnswer* {
+    const auto it = by_pair.find({q.sample_id, q.condition});
+    const db::EvalAnswer* a = it != by_pair.end() && it->second.request_key == q.request_key ? &it->second : nullptr;
+    answers.push_back({{"sample_id", q.sample_id}, {"condition", q.condition}, {"request_key", q.request_key},
+                       {"status", a ? a->status : "not_answered"}, {"server_model", a ? a->server_model : ""},
+                       {"content", a ? json(a->content) : json()}});
+    return a;
+  };
 
   if (record.task == Task::Cdqa) {
     for (const auto& q : record.asked) {
-      const auto it = by_pair.find({q.sample_id, q.condition});
-      const bool have = it != by_pair.end() && it->second.request_key == q.request_key;
-      const db::EvalAnswer* a = have ? &it->second : nullptr;
-      answers.push_back({{"sample_id", q.sample_id}, {"condition", q.condition}, {"request_key", q.request_key},
-                         {"status", a ? a->status : "not_answered"}, {"server_model", a ? a->server_model : ""},
-                         {"content", a ? json(a->content) : json()}});
+      const db::EvalAnswer* a = answer_to(q);
       if (a && (a->status == "ok" || a->status == "truncated")) {
         served.insert(a->server_model);
         predictions.push_back({{"sample_id", q.sample_id}, {"condition", q.condition}, {"response", a->content}});
@@ -95,12 +100,7 @@ void finish_run(const RunRecord& record, db::Connection& run_db, RunReport& rep)
     std::map<std::string, const eval::CpReference*> ref_of;
     for (const auto& r : refs.rows) ref_of[r.sample_id] = &r;
     for (const auto& q : record.asked) {
-      const auto it = by_pair.find({q.sample_id, q.condition});
-      const bool have = it != by_pair.end() && it->second.request_key == q.request_key;
-      const db::EvalAnswer* a = have ? &it->second : nullptr;
-      answers.push_back({{"sample_id", q.sample_id}, {"condition", q.condition}, {"request_key", q.request_key},
-                         {"status", a ? a->status : "not_answered"}, {"server_model", a ? a->server_model : ""},
-                         {"content", a ? json(a->content) : json()}});
+      const db::EvalAnswer* a = answer_to(q);
       if (!a || (a->status != "ok" && a->status != "truncated")) continue;  // missing: scored as unparseable
       served.insert(a->server_model);
       // The public structured row. A part that does not parse is written as the public code

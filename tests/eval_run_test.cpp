@@ -272,7 +272,15 @@ TEST(EvalRun, KilledRunResumesWithoutAskingStoredAnswersAgain) {
   }
   ASSERT_GE(stored_bodies.size(), 30u);
   ASSERT_LT(stored_bodies.size(), oracle().cdqa_rows);
-  const int before = server.requests();
+  // Requests the killed process wrote before it died may still reach the server: wait until
+  // nothing arrives, so the count below is the second run's alone.
+  int before = server.requests();
+  for (int quiet = 0; quiet < 3;) {
+    std::this_thread::sleep_for(100ms);
+    const int now = server.requests();
+    quiet = now == before ? quiet + 1 : 0;
+    before = now;
+  }
   const pid_t again = testing::spawn_covlm(args, dir / "second.log");
   EXPECT_EQ(testing::wait_exit(again), 0) << testing::slurp(dir / "second.log");
   const auto seen = server.seen();

@@ -227,7 +227,7 @@ class Runner {
   Runner(const RunOptions& o, std::vector<Job>& jobs, db::Connection& db, RunReport& rep)
       : o_(o), jobs_(jobs), db_(db), rep_(rep), progress_(o.log, "eval run", 0, o.progress_interval_s) {}
 
-  void run(const vlm::ClientConfig& config) {
+  void run(const vlm::ClientConfig& config, bool preflight) {
     std::vector<size_t> todo;
     std::map<std::string, int> uses;
     std::set<std::string> files;
@@ -250,7 +250,7 @@ class Runner {
       progress_.finish();
       return;
     }
-    if (o_.preflight) vlm::preflight(config);
+    if (preflight) vlm::preflight(config);
     vlm::ClientConfig c = config;
     if (o_.log && !c.log) c.log = [this](const std::string& line) { progress_.note(line); };
     client_ = std::make_unique<vlm::VlmClient>(std::move(c));
@@ -482,6 +482,13 @@ RunReport run_model_eval(const RunOptions& o) {
     j.key = db::request_key(config.model, p, j.text, keys);
   }
 
+  // A new run checks the servers before it creates anything; a resume only when it has
+  // something to ask (a finished run rescored needs no server).
+  bool preflighted = false;
+  if (o.preflight && !fs::exists(o.out / "run.db")) {
+    vlm::preflight(config);
+    preflighted = true;
+  }
   fs::create_directories(o.out);
   auto db = db::open_eval_run_db(o.out / "run.db");
   check_or_set_meta(*db,
@@ -497,7 +504,7 @@ RunReport run_model_eval(const RunOptions& o) {
   rep.requests = static_cast<int64_t>(jobs.size());
   Runner runner(o, jobs, *db, rep);
   runner.params_ = params;
-  runner.run(config);
+  runner.run(config, o.preflight && !preflighted);
 
   RunRecord record;
   record.task = o.task;

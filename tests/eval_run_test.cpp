@@ -292,6 +292,29 @@ TEST(EvalRun, KilledRunResumesWithoutAskingStoredAnswersAgain) {
   EXPECT_EQ(scores["report"]["conditions"]["valid"]["groups"]["overall"]["acc_pct"], 100.0);
 }
 
+TEST(EvalRun, BadReleaseIsNamedAndNothingIsSent) {
+  ModelServer server(perfect);
+  const fs::path copy = testing::temp_dir("eval-run-bad-release") / "release";
+  fs::copy(release(), copy, fs::copy_options::recursive);
+  const json first = rows(copy / "cdqa_eval/prompts.jsonl").front();
+  const std::string ego = first["images"][0];
+  fs::remove(copy / ego.substr(std::string("data/covlm_bench/").size()));
+  auto o = run_options(server, "bad", evalrun::Task::Cdqa);
+  o.release = copy;
+  try {
+    evalrun::run_model_eval(o);
+    ADD_FAILURE() << "a missing image was not noticed";
+  } catch (const std::runtime_error& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("prompts.jsonl:1: field 'images'"), std::string::npos) << what;
+    EXPECT_NE(what.find(fs::path(ego).filename().string()), std::string::npos) << what;
+  }
+  EXPECT_EQ(server.requests(), 0);
+  EXPECT_FALSE(fs::exists(o.out)) << "a refused run leaves no folder";
+  fs::remove(copy / "manifest.json");
+  EXPECT_THROW(evalrun::run_model_eval(o), std::runtime_error);
+}
+
 TEST(EvalRun, ReportPrintsBothTablesAndDrawsTheFigures) {
   ModelServer server(perfect);
   ModelServer bad(garbage);

@@ -131,7 +131,8 @@ Selected select_rows(const RunOptions& o) {
     }
     const json d = r.value.value("decoding", json());
     if (!d.is_object())
-      throw std::runtime_error(where(s.file, r.line) + ": field 'decoding': expected the decoding settings (an object)");
+      throw std::runtime_error(where(s.file, r.line) + ": field 'decoding': expected the decoding settings (an object; a release exported "
+                               "with rules-v1 has none: export it again with rules-v2)");
     if (s.decoding.is_null()) s.decoding = d;
     else if (d != s.decoding)
       throw std::runtime_error(where(s.file, r.line) + ": field 'decoding': " + d.dump() + " differs from the first row's " +
@@ -157,7 +158,8 @@ std::vector<Job> cdqa_jobs(const RunOptions& o, const Selected& s, const Release
     if (j.budget <= 0) throw std::runtime_error(where(s.file, r.line) + ": field 'image_pixel_budget': expected a positive number");
     const json images = r.value.value("images", json());
     if (!images.is_array() || images.empty())
-      throw std::runtime_error(where(s.file, r.line) + ": field 'images': expected the files the condition shows");
+      throw std::runtime_error(where(s.file, r.line) + ": field 'images': expected the files the condition shows (a rules-v1 release has "
+                               "no annotated views: export it again with rules-v2)");
     for (const auto& p : images) {
       if (!p.is_string()) throw std::runtime_error(where(s.file, r.line) + ": field 'images': expected paths");
       j.images.push_back({existing(o.release / strip_prefix(p.get<std::string>(), rel.release_prefix), s.file, r.line, "images")});
@@ -227,7 +229,7 @@ class Runner {
   Runner(const RunOptions& o, std::vector<Job>& jobs, db::Connection& db, RunReport& rep)
       : o_(o), jobs_(jobs), db_(db), rep_(rep), progress_(o.log, "eval run", 0, o.progress_interval_s) {}
 
-  void run(const vlm::ClientConfig& config) {
+  void run(const vlm::ClientConfig& config, bool preflight) {
     std::vector<size_t> todo;
     std::map<std::string, int> uses;
     std::set<std::string> files;
@@ -250,7 +252,7 @@ class Runner {
       progress_.finish();
       return;
     }
-    if (o_.preflight) vlm::preflight(config);
+    if (preflight) vlm::preflight(config);
     vlm::ClientConfig c = config;
     if (o_.log && !c.log) c.log = [this](const std::string& line) { progress_.note(line); };
     client_ = std::make_unique<vlm::VlmClient>(std::move(c));
@@ -482,6 +484,13 @@ RunReport run_model_eval(const RunOptions& o) {
     j.key = db::request_key(config.model, p, j.text, keys);
   }
 
+  // A new run checks the servers before it creates anything; a resume only when it has
+  // something to ask (a finished run rescored needs no server).
+  bool preflighted = false;
+  if (o.preflight && !fs::exists(o.out / "run.db")) {
+    vlm::preflight(config);
+    preflighted = true;
+  }
   fs::create_directories(o.out);
   auto db = db::open_eval_run_db(o.out / "run.db");
   check_or_set_meta(*db,
@@ -497,7 +506,7 @@ RunReport run_model_eval(const RunOptions& o) {
   rep.requests = static_cast<int64_t>(jobs.size());
   Runner runner(o, jobs, *db, rep);
   runner.params_ = params;
-  runner.run(config);
+  runner.run(config, o.preflight && !preflighted);
 
   RunRecord record;
   record.task = o.task;

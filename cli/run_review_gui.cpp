@@ -24,10 +24,10 @@ void add_filters(CLI::App& app, db::StatusFilter& f) {
 
 int RunReviewWindow(int argc, char** argv) {
   CLI::App app{"Open the review window: ego | roadside images with the referenced objects' boxes, the annotation, "
-               "its checks. Keys: P pass, O pass over failing checks (a note), R reject (" +
+               "its checks, its history. Keys: P pass, O pass over failing checks (a note), R reject (" +
                    db::issue_category_numbers() +
-                   " categories, Enter), E edit, G regenerate, N/B next/back, J jump, Q quit. Subcommands: covlm "
-                   "review --help.",
+                   " categories, Enter), E edit, G regenerate, U undo, N/B next/back, J jump/search, F filter, V "
+                   "annotated/raw, X boxes, wheel/drag/Z zoom, ? keys, Q quit. Subcommands: covlm review --help.",
                "covlm review"};
   review::ReviewWindowOptions o;
   bool mine = false;
@@ -42,6 +42,8 @@ int RunReviewWindow(int argc, char** argv) {
   app.add_option("--audit-sample", o.audit_sample, "with --audit: the sample (default: the first drawn)");
   app.add_option("--width", o.width, "window width")->capture_default_str();
   app.add_option("--height", o.height, "window height")->capture_default_str();
+  app.add_option("--screenshots", o.screenshot_dir, "F12 writes the window to DIR/window_N.png");
+  app.add_option("--bench", o.bench_frames, "render N frames of the first item, print the frame time (p50, p99), quit");
   CLI11_PARSE(app, argc, argv);
   if (mine) o.filter.reviewer_pending = o.reviewer;
   return review::run_review_window(o);

@@ -509,7 +509,10 @@ std::vector<ItemStatus> statuses_and_latest(Connection& c, const StatusFilter& f
     // One frame's status (the window, a sheet) must not read every decision of the database.
     Statement s(c, "SELECT d.item_id, d.version_no, d.reviewer, d.verdict, d.categories, d.override_checks "
                    "FROM decisions d WHERE d.audit = 0 AND "
-                   "(?1 = '' OR d.item_id IN (SELECT item_id FROM items WHERE sample_id = ?1)) ORDER BY d.decision_id");
+                   "(?1 = '' OR d.item_id IN (SELECT item_id FROM items WHERE sample_id = ?1)) "
+                   // A retracted decision (db/review_retractions.h) no longer counts.
+                   "AND NOT EXISTS (SELECT 1 FROM decision_retractions r WHERE r.decision_uid = d.uid) "
+                   "ORDER BY d.decision_id");
     s.bind(1, f.sample_id);
     while (s.step()) {
       auto it = index.find(s.text(0));

@@ -11,6 +11,7 @@
 #include "db/audit_db.h"
 #include "db/drafts_db.h"
 #include "db/review_db.h"
+#include "db/review_retractions.h"
 
 namespace covlm::db {
 namespace {
@@ -198,6 +199,7 @@ void WorkDb::migrate() {
   if (v < 4) c.exec(review_schema_v4());
   if (v < 5) migrate_review_v5(c);
   if (v < 6) migrate_objects_v6(c);
+  if (v < 7) migrate_review_v7(c);
   c.set_user_version(kSchemaVersion);
   tx.commit();
 }

@@ -17,7 +17,7 @@
 
 namespace covlm::db {
 
-inline constexpr int kSchemaVersion = 6;
+inline constexpr int kSchemaVersion = 7;
 
 class WorkDb {
  public:

@@ -9,6 +9,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdlib>
 #include <filesystem>
@@ -19,6 +20,8 @@
 #include <vector>
 
 #include <nlohmann/json.hpp>
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
 
 #include "builder/build.h"
 #include "db/drafts_db.h"
@@ -26,6 +29,7 @@
 #include "db/work_db.h"
 #include "review/window/review_window.h"
 #include "db/audit_db.h"
+#include "db/review_retractions.h"
 #include "review/window/correction.h"
 #include "tests/fixtures.h"
 
@@ -340,6 +344,165 @@ TEST(ReviewController, BlindAuditShowsVersionOneOnlyWithoutEditOrOthers) {
       db::ReviewError);
 }
 
+// U takes back the newest decision of the session as an appended retraction: both decisions stay
+// on record, the item's status forgets the retracted one, and the history lists it as retracted.
+TEST(ReviewController, UndoAppendsARetractionShownInTheHistory) {
+  const fs::path path = fresh_db("undo");
+  db::WorkDb w(path);
+  const auto items = three_items(w);
+  ReviewController c(w, spd_root(), options_for(path, items, "ana"));
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::P)));
+  c.handle(ReviewInput::press(K::R));
+  c.handle(ReviewInput::number(2));
+  c.handle(ReviewInput::press(K::Enter));
+  type(c, "wrong box");
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::Enter)));
+  ASSERT_EQ(c.item_id(), items[2]);
+  EXPECT_EQ(db::item_status(w.conn(), items[1])->status, "reject");
+  EXPECT_EQ(c.done(), 2u);
+
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::U)));
+  EXPECT_EQ(c.item_id(), items[1]);  // the undone item comes on screen
+  EXPECT_EQ(db::item_status(w.conn(), items[1])->status, "pending");
+  EXPECT_EQ(decisions_of(w, "ana").size(), 2u);  // nothing deleted
+  ASSERT_EQ(db::retractions(w.conn()).size(), 1u);
+  EXPECT_EQ(db::retractions(w.conn())[0].item_id, items[1]);
+  EXPECT_EQ(c.done(), 1u);
+  EXPECT_EQ(c.left_for_me(), 2u);
+  EXPECT_NE(c.progress_text().find("left for me 2"), std::string::npos) << c.progress_text();
+  const SheetData& sheet = c.sheet();
+  EXPECT_EQ(sheet.status, "pending");
+  ASSERT_EQ(sheet.history.size(), 2u);  // version 1, the retracted reject
+  EXPECT_NE(sheet.history[0].text.find("v1 "), std::string::npos) << sheet.history[0].text;
+  EXPECT_FALSE(sheet.history[0].retracted);
+  EXPECT_NE(sheet.history[1].text.find("ana: reject v1 [critical_objects] \"wrong box\""), std::string::npos)
+      << sheet.history[1].text;
+  EXPECT_NE(sheet.history[1].text.find("retracted"), std::string::npos) << sheet.history[1].text;
+  EXPECT_TRUE(sheet.history[1].retracted);
+
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::U)));
+  EXPECT_EQ(c.item_id(), items[0]);
+  EXPECT_EQ(db::item_status(w.conn(), items[0])->status, "pending");
+  EXPECT_FALSE(c.handle(ReviewInput::press(K::U)));
+  EXPECT_NE(c.message().find("nothing to undo"), std::string::npos) << c.message();
+  EXPECT_EQ(db::retractions(w.conn()).size(), 2u);
+  // Only its own reviewer retracts a decision, once.
+  db::register_reviewer(w.conn(), "bobby");
+  const auto ds = decisions_of(w, "ana");
+  EXPECT_THROW(db::retract_decision(w.conn(), ds[0].uid, "bobby"), db::ReviewError);
+  EXPECT_THROW(db::retract_decision(w.conn(), ds[0].uid, "ana"), db::ReviewError);
+}
+
+TEST(ReviewController, FiltersAndSearchNarrowTheQueue) {
+  const fs::path path = fresh_db("filters");
+  db::WorkDb w(path);
+  ReviewWindowOptions o = options_for(path, {}, "ana");
+  o.filter.layer = "L3";
+  ReviewController c(w, spd_root(), o);
+  const size_t all = c.size();
+  size_t maneuver = 0;
+  for (const auto& st : db::item_statuses(w.conn(), {"L3", "", "", "maneuver_choice", "", ""})) maneuver += st.version_no > 0;
+  ASSERT_GT(maneuver, 1u);
+  ASSERT_GT(all, maneuver);
+
+  c.handle(ReviewInput::press(K::F));
+  c.handle(ReviewInput::typed(U'f'));  // the key's own character is not typed into the field
+  EXPECT_EQ(c.mode(), ReviewController::Mode::Filter);
+  type(c, "template=maneuver_choice");
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::Enter)));
+  EXPECT_EQ(c.size(), maneuver);
+  EXPECT_NE(c.item_id().find("maneuver_choice"), std::string::npos);
+  EXPECT_NE(c.progress_text().find("filter template=maneuver_choice"), std::string::npos) << c.progress_text();
+
+  // mine: what this reviewer has not judged yet.
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::P)));
+  c.handle(ReviewInput::press(K::F));
+  type(c, " mine");
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::Enter)));
+  EXPECT_EQ(c.size(), maneuver - 1);
+  EXPECT_EQ(c.left_for_me(), maneuver - 1);
+
+  // A bad term changes nothing and says what is accepted.
+  c.handle(ReviewInput::press(K::F));
+  for (int i = 0; i < 60; ++i) c.handle(ReviewInput::press(K::Backspace));
+  type(c, "colour=red");
+  EXPECT_FALSE(c.handle(ReviewInput::press(K::Enter)));
+  EXPECT_TRUE(c.message_is_error());
+  EXPECT_NE(c.message().find("layer, template, split, seq, status, check, mine"), std::string::npos) << c.message();
+  EXPECT_EQ(c.size(), maneuver - 1);
+  // status= and seq= narrow too; an empty filter gives the whole queue back.
+  c.handle(ReviewInput::press(K::F));
+  for (int i = 0; i < 60; ++i) c.handle(ReviewInput::press(K::Backspace));
+  type(c, "status=pass");
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::Enter)));
+  EXPECT_EQ(c.size(), 1u);
+  c.handle(ReviewInput::press(K::F));
+  for (int i = 0; i < 60; ++i) c.handle(ReviewInput::press(K::Backspace));
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::Enter)));
+  EXPECT_EQ(c.size(), all);
+
+  // J searches by a part of an id.
+  c.handle(ReviewInput::press(K::J));
+  type(c, "risk_with_roadside");
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::Enter)));
+  EXPECT_NE(c.item_id().find("risk_with_roadside"), std::string::npos) << c.item_id();
+}
+
+TEST(ReviewController, EditorChecksTheFieldsAsTheyAreTypedWithoutSaving) {
+  const fs::path path = fresh_db("live-checks");
+  db::WorkDb w(path);
+  const auto items = three_items(w);
+  ReviewController c(w, spd_root(), options_for(path, {items[0]}, "ana"));  // the L2 description
+  c.handle(ReviewInput::press(K::E));
+  ASSERT_EQ(c.mode(), ReviewController::Mode::Edit);
+  auto& fields = c.edit_fields();
+  ASSERT_FALSE(fields.empty());
+  c.run_live_checks();
+  EXPECT_TRUE(c.live_checked()) << c.live_error();
+  for (const auto& k : c.live_checks()) EXPECT_TRUE(k.passed) << k.check;
+  // An object the frame does not have fails a check, live; nothing is stored.
+  auto ego = std::find_if(fields.begin(), fields.end(), [](const auto& f) { return f.key == "ego_view"; });
+  ASSERT_NE(ego, fields.end());
+  ego->text += " [E99] a truck parked far away.";
+  c.run_live_checks();
+  EXPECT_TRUE(c.live_checked()) << c.live_error();
+  EXPECT_TRUE(std::any_of(c.live_checks().begin(), c.live_checks().end(), [](const auto& k) { return !k.passed; }));
+  EXPECT_EQ(db::current_version(w.conn(), items[0])->version_no, 1);
+  // Soft line breaks the editor wraps with are spaces in the saved text.
+  ego->text = "The ego camera shows\nthe road ahead.";
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::Enter, true)));
+  const auto v = db::current_version(w.conn(), items[0]);
+  ASSERT_EQ(v->version_no, 2);
+  EXPECT_EQ(nlohmann::json::parse(v->content_json)["ego_view"], "The ego camera shows the road ahead.");
+}
+
+TEST(ReviewController, ViewKeysSwitchRawImagesAndBoxes) {
+  const fs::path path = fresh_db("view-keys");
+  db::WorkDb w(path);
+  const auto items = three_items(w);
+  ReviewController c(w, spd_root(), options_for(path, {items[1]}, "ana"));
+  const std::string annotated_key = c.sheet().ego.key;
+  EXPECT_NE(annotated_key.find("#annotated"), std::string::npos) << annotated_key;
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::V)));
+  EXPECT_TRUE(c.raw_images());
+  EXPECT_EQ(c.sheet().ego.key.find("#annotated"), std::string::npos);
+  const size_t boxes = c.sheet().ego.boxes.size() + c.sheet().roadside.boxes.size();
+  EXPECT_GT(boxes, 0u);
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::X)));
+  EXPECT_FALSE(c.boxes_shown());
+  EXPECT_EQ(c.sheet().ego.boxes.size() + c.sheet().roadside.boxes.size(), 0u);
+  EXPECT_TRUE(c.handle(ReviewInput::press(K::X)));
+  EXPECT_EQ(c.sheet().ego.boxes.size() + c.sheet().roadside.boxes.size(), boxes);
+  c.image_view(0).zoom = 4;
+  c.handle(ReviewInput::press(K::Z));
+  EXPECT_EQ(c.image_view(0).zoom, 1.0f);
+  c.handle(ReviewInput::typed(U'?'));
+  EXPECT_TRUE(c.help_shown());
+  c.handle(ReviewInput::press(K::Escape));  // closes the help, does not quit
+  EXPECT_FALSE(c.help_shown());
+  EXPECT_FALSE(c.quit());
+}
+
 // ---------------------------------------------------------------------------------------------
 // Under Xvfb
 
@@ -586,6 +749,93 @@ TEST(ReviewWindowXvfb, BlindAuditKeysJudgeVersionOneOnly) {
   EXPECT_EQ(ds[0].content_sha256, db::content_sha256(db::item_version(w.conn(), item, 1)->content_json));
 }
 
+// The reviewer's tools under Xvfb: the wheel zooms the ego picture (and nothing else), Z resets
+// it; a pass and a reject, then U undoes the reject (a retraction); F narrows the queue.
+TEST(ReviewWindowXvfb, ZoomUndoAndFilterWithRealInput) {
+  if (!on_path("Xvfb") || !on_path("xdotool"))
+    GTEST_SKIP() << "needs Xvfb and xdotool on PATH (Debian: apt-get install xvfb xdotool)";
+  const fs::path path = fresh_db("xvfb-tools");
+  std::vector<std::string> items;
+  {
+    db::WorkDb w(path);
+    items = three_items(w);
+  }
+  const fs::path logs = testing::temp_dir("review-window-xvfb-tools-logs");
+  const fs::path shots = logs / "shots";
+  Xvfb x(logs / "xvfb.log");
+  ASSERT_FALSE(x.display().empty()) << "Xvfb did not start: " << file_text(logs / "xvfb.log");
+  std::string ids;
+  for (const auto& id : items) ids += (ids.empty() ? "" : ",") + id;
+  Spawned window;
+  window.pid = spawn({"/proc/self/exe", std::string("--gtest_filter=") + kChildTest},
+                     {{"DISPLAY", x.display()},
+                      {"LIBGL_ALWAYS_SOFTWARE", "1"},
+                      {"COVLM_REVIEW_WINDOW_DB", path.string()},
+                      {"COVLM_REVIEW_WINDOW_SPD", spd_root().string()},
+                      {"COVLM_REVIEW_WINDOW_ITEMS", ids},
+                      {"COVLM_REVIEW_WINDOW_SHOTS", shots.string()}},
+                     logs / "window.log");
+  XdoTool xdo(x.display(), logs / "xdotool.log");
+  auto context = [&] { return "window log:\n" + file_text(logs / "window.log") + "\nxdotool log:\n" + file_text(logs / "xdotool.log"); };
+  auto shot = [&](int n) {
+    const fs::path f = shots / ("window_" + std::to_string(n) + ".png");
+    for (int i = 0; i < 200 && !fs::exists(f); ++i) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+    return cv::imread(f.string());
+  };
+  const SheetLayout L = sheet_layout(ImVec2(1600, 900 - 26));
+  auto region = [](const cv::Mat& m, const SheetRect& r) {
+    return m(cv::Rect(static_cast<int>(r.min.x) + 4, static_cast<int>(r.min.y) + 4, static_cast<int>(r.width()) - 8,
+                      static_cast<int>(r.height()) - 8));
+  };
+  auto differs = [&](const cv::Mat& a, const cv::Mat& b, const SheetRect& r) {
+    return cv::norm(region(a, r), region(b, r), cv::NORM_L1) / (r.width() * r.height());
+  };
+
+  ASSERT_TRUE(xdo.wait_title("^covlm review - xvfb-ana - .*\\(1/3\\)$")) << context();
+  ASSERT_TRUE(xdo.keys({"F12"})) << context();
+  const cv::Mat before = shot(1);
+  ASSERT_FALSE(before.empty()) << context();
+  const int mx = static_cast<int>((L.ego_area.min.x + L.ego_area.max.x) / 2);
+  const int my = static_cast<int>((L.ego_area.min.y + L.ego_area.max.y) / 2);
+  ASSERT_EQ(xdo.run({"search", "--name", "^covlm review", "mousemove", "--window", "%1", std::to_string(mx),
+                     std::to_string(my)}),
+            0)
+      << context();
+  ASSERT_EQ(xdo.run({"click", "--repeat", "4", "--delay", "80", "4"}), 0) << context();  // wheel up
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));
+  ASSERT_TRUE(xdo.keys({"F12"})) << context();
+  const cv::Mat zoomed = shot(2);
+  ASSERT_FALSE(zoomed.empty()) << context();
+  EXPECT_GT(differs(before, zoomed, L.ego_area), 5.0) << "the ego picture did not zoom";
+  EXPECT_LT(differs(before, zoomed, L.roadside_area), 0.5) << "the roadside picture changed too";
+  EXPECT_LT(differs(before, zoomed, L.details_panel), 0.5) << "the catalog changed";
+  ASSERT_TRUE(xdo.keys({"z", "F12"})) << context();
+  const cv::Mat reset = shot(3);
+  ASSERT_FALSE(reset.empty()) << context();
+  EXPECT_LT(differs(before, reset, L.ego_area), 0.5) << "Z did not reset the zoom";
+
+  ASSERT_TRUE(xdo.keys({"p"})) << context();
+  ASSERT_TRUE(xdo.wait_title("\\(2/3\\)$")) << context();
+  ASSERT_TRUE(xdo.keys({"r", "2", "Return", "Return"})) << context();
+  ASSERT_TRUE(xdo.wait_title("\\(3/3\\)$")) << context();
+  ASSERT_TRUE(xdo.keys({"u"})) << context();
+  ASSERT_TRUE(xdo.wait_title("\\(2/3\\)$")) << context();  // the undone item is back on screen
+  ASSERT_TRUE(xdo.keys({"f"})) << context();
+  ASSERT_TRUE(xdo.type("template=maneuver_choice")) << context();
+  ASSERT_TRUE(xdo.keys({"Return"})) << context();
+  ASSERT_TRUE(xdo.wait_title("maneuver_choice \\(1/1\\)$")) << context();
+  ASSERT_TRUE(xdo.keys({"q"})) << context();
+  ASSERT_EQ(window.wait_for(10), 0) << context();
+
+  db::WorkDb w(path);
+  EXPECT_EQ(decisions_of(w, "xvfb-ana").size(), 2u) << context();
+  const auto rs = db::retractions(w.conn());
+  ASSERT_EQ(rs.size(), 1u) << context();
+  EXPECT_EQ(rs[0].item_id, items[1]);
+  EXPECT_EQ(db::item_status(w.conn(), items[0])->status, "pass");
+  EXPECT_EQ(db::item_status(w.conn(), items[1])->status, "pending");
+}
+
 TEST(ReviewWindowChild, RunsTheWindowWhenLaunchedByTheXvfbTest) {
   const char* db = std::getenv("COVLM_REVIEW_WINDOW_DB");
   if (!db) GTEST_SKIP() << "the window process of ReviewWindowXvfb; runs only when that test starts it";
@@ -595,6 +845,7 @@ TEST(ReviewWindowChild, RunsTheWindowWhenLaunchedByTheXvfbTest) {
   o.reviewer = "xvfb-ana";
   o.new_reviewer = true;
   o.audit = std::getenv("COVLM_REVIEW_WINDOW_AUDIT") != nullptr;
+  if (const char* shots = std::getenv("COVLM_REVIEW_WINDOW_SHOTS")) o.screenshot_dir = shots;
   std::stringstream ss(std::getenv("COVLM_REVIEW_WINDOW_ITEMS"));
   for (std::string id; std::getline(ss, id, ',');) o.item_ids.push_back(id);
   o.log = stderr;

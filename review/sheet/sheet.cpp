@@ -81,10 +81,13 @@ struct PlacedRect {
 // under another one names the wrong object.
 void draw_boxes(ImDrawList& dl, const SheetRect& picture, const SheetTexture& tex,
                 const std::vector<SheetBox>& boxes) {
-  const float sx = picture.width() / static_cast<float>(tex.width);
-  const float sy = picture.height() / static_cast<float>(tex.height);
+  // Image pixels to sheet pixels through the shown part (uv0-uv1) of the image.
+  const float du = std::max(1e-6f, tex.uv1.x - tex.uv0.x), dv = std::max(1e-6f, tex.uv1.y - tex.uv0.y);
+  const float sx = picture.width() / (static_cast<float>(tex.width) * du);
+  const float sy = picture.height() / (static_cast<float>(tex.height) * dv);
+  const float ox = tex.uv0.x * static_cast<float>(tex.width), oy = tex.uv0.y * static_cast<float>(tex.height);
   auto to_sheet = [&](cv::Point2f p) {
-    return ImVec2(picture.min.x + p.x * sx, picture.min.y + p.y * sy);
+    return ImVec2(picture.min.x + (p.x - ox) * sx, picture.min.y + (p.y - oy) * sy);
   };
   // Boxes partly outside the image stay inside its panel.
   dl.PushClipRect(picture.min, picture.max, true);
@@ -112,7 +115,9 @@ void draw_boxes(ImDrawList& dl, const SheetRect& picture, const SheetTexture& te
       lo = ImVec2(std::min(lo.x, p.x), std::min(lo.y, p.y));
       hi = ImVec2(std::max(hi.x, p.x), std::max(hi.y, p.y));
     }
-    if (!box.label.empty()) outlines.push_back({lo, hi, &box});
+    // A box zoomed out of view keeps its label out of view too.
+    const bool visible = hi.x > picture.min.x && lo.x < picture.max.x && hi.y > picture.min.y && lo.y < picture.max.y;
+    if (!box.label.empty() && visible) outlines.push_back({lo, hi, &box});
   }
   std::vector<PlacedRect> placed;
   const ImVec2 pad(3, 1);
@@ -195,7 +200,7 @@ void draw_image_panel(ImDrawList& dl, const SheetRect& area, const SheetTexture&
   fill(dl, area.min.x, p.max.y, area.max.x, area.max.y, kPanelBg);
   fill(dl, area.min.x, p.min.y, p.min.x, p.max.y, kPanelBg);
   fill(dl, p.max.x, p.min.y, area.max.x, p.max.y, kPanelBg);
-  dl.AddImage(tex.id, p.min, p.max);
+  dl.AddImage(tex.id, p.min, p.max, tex.uv0, tex.uv1);
   draw_boxes(dl, p, tex, image.boxes);
 }
 
@@ -280,6 +285,23 @@ void draw_text_panel(const SheetData& d, const SheetTextures& t, const SheetRect
     first = false;
     if (!block.heading.empty()) heading(t, block.heading);
     if (!block.body.empty()) text_wrapped(block.body);
+  }
+  if (!d.history.empty()) {
+    if (!first) ImGui::Spacing();
+    heading(t, "History");
+    for (const SheetHistoryEntry& h : d.history) {
+      if (!h.retracted) {
+        text_wrapped(h.text);
+        continue;
+      }
+      ImGui::PushStyleColor(ImGuiCol_Text, to_vec4(kMuted));
+      text_wrapped(h.text);
+      ImGui::PopStyleColor();
+      // Struck through: still on record, no longer counted.
+      const ImVec2 lo = ImGui::GetItemRectMin(), hi = ImGui::GetItemRectMax();
+      const float y = std::floor(lo.y + ImGui::GetTextLineHeight() / 2) + 0.5f;
+      ImGui::GetWindowDrawList()->AddLine(ImVec2(lo.x, y), ImVec2(std::min(hi.x, lo.x + ImGui::CalcTextSize(h.text.c_str()).x), y), kMuted);
+    }
   }
   measured = content_height();
   ImGui::EndChild();

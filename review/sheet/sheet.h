@@ -63,6 +63,13 @@ struct SheetObjectRow {
   bool queried = false;  // the item refers to it: listed first and highlighted
 };
 
+// One line of an item's history: a version (who made it and how) or a decision (reviewer,
+// time, verdict, categories, note); a retracted decision stays, drawn struck through.
+struct SheetHistoryEntry {
+  std::string text;
+  bool retracted = false;
+};
+
 struct SheetData {
   std::string item_id;  // e.g. val_003446/L3/rel_distance_2
   std::string layer;    // L2, L3, L4
@@ -73,6 +80,7 @@ struct SheetData {
   std::vector<SheetField> fields;
   std::vector<SheetCheck> checks;
   std::vector<SheetObjectRow> objects;
+  std::vector<SheetHistoryEntry> history;  // drawn under the annotation text
   std::string footer;  // progress line, e.g. "item 12 / 340 | reviewer ana | 9 pass, 2 reject"
 };
 
@@ -81,6 +89,8 @@ struct SheetTexture {
   ImTextureID id = nullptr;  // null draws the placeholder
   // Size of the source image, the pixel space of its boxes (the texture itself may be smaller).
   int width = 0, height = 0;
+  // The part of the image shown (the window's zoom): texture coordinates, 0-1.
+  ImVec2 uv0{0, 0}, uv1{1, 1};
 };
 
 struct SheetTextures {

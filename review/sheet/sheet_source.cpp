@@ -21,6 +21,7 @@
 #include "builder/checks/checks.h"
 #include "db/drafts_db.h"
 #include "review/sheet/offscreen.h"
+#include "review/sheet/sheet_history.h"
 
 namespace covlm::review {
 namespace fs = std::filesystem;
@@ -602,6 +603,8 @@ SheetData sheet_for_item(FrameSheetCache& cache, db::WorkDb& db, const fs::path&
     add_checks(d, *v);
   }
   for (const auto& p : in.problems) d.fields.push_back({"missing input", p});
+  // Blind: the audit (version_no 1) sees no other reviewer's verdict.
+  if (version_no == 0) d.history = item_history(db.conn(), st.item_id);
   mark_queried(d, ids);
   add_boxes(d, in, ids, cache.raw_images());
   return d;

@@ -1,5 +1,8 @@
 #include "review/window/correction.h"
 
+#include <memory>
+#include <stdexcept>
+
 #include <nlohmann/json.hpp>
 
 #include "builder/drafts/evaluate.h"
@@ -29,15 +32,14 @@ const CheckInputs& check_inputs() {
 
 }  // namespace
 
-CorrectionResult save_correction(db::WorkDb& db, const std::string& item_id, const std::string& reviewer,
-                                 const std::string& content_json, const std::string& note,
-                                 const FrameContext* context) {
-  const json content = json::parse(content_json, nullptr, false);
-  if (!content.is_object()) throw db::ReviewError("the correction of '" + item_id + "' is not a JSON object");
-  CorrectionResult r;
-  r.version_no = db::add_correction(db.conn(), item_id, reviewer, content.dump(), note);
+namespace {
+
+// The checks' verdict on `content`, or why they could not run (r.error).
+void check_content(db::WorkDb& db, const std::string& item_id, const json& content, const FrameContext* context,
+                   CorrectionResult& r, int expect_version) {
   try {
     const auto it = db::item_status(db.conn(), item_id);
+    if (!it) throw std::runtime_error("unknown item '" + item_id + "'");
     std::unique_ptr<FrameContext> loaded;
     if (!context) {
       for (const auto& f : db.frames())
@@ -51,16 +53,42 @@ CorrectionResult save_correction(db::WorkDb& db, const std::string& item_id, con
       if (c.template_id == it->template_id) cdqa = &c;
     const auto ev = drafts::recheck(it->layer, content, *context, cdqa, in.templates.find(it->template_id), in.prompts,
                                     in.rules, &in.templates);
-    const auto v = db::current_version(db.conn(), item_id);
-    if (!v || v->version_no != r.version_no)
-      throw std::runtime_error("version " + std::to_string(r.version_no) + " was superseded before its checks ran");
-    db::replace_checks(db.conn(), v->version_id, ev.checks, ev.passed() ? "passed" : "failed_checks");
+    if (expect_version > 0) {
+      const auto v = db::current_version(db.conn(), item_id);
+      if (!v || v->version_no != expect_version)
+        throw std::runtime_error("version " + std::to_string(expect_version) + " was superseded before its checks ran");
+      db::replace_checks(db.conn(), v->version_id, ev.checks, ev.passed() ? "passed" : "failed_checks");
+    }
     r.checked = true;
     r.passed = ev.passed();
     r.checks = ev.checks;
   } catch (const std::exception& e) {
     r.error = e.what();
   }
+}
+
+}  // namespace
+
+CorrectionResult run_checks(db::WorkDb& db, const std::string& item_id, const std::string& content_json,
+                            const FrameContext* context) {
+  CorrectionResult r;
+  const json content = json::parse(content_json, nullptr, false);
+  if (!content.is_object()) {
+    r.error = "the annotation is not a JSON object";
+    return r;
+  }
+  check_content(db, item_id, content, context, r, 0);
+  return r;
+}
+
+CorrectionResult save_correction(db::WorkDb& db, const std::string& item_id, const std::string& reviewer,
+                                 const std::string& content_json, const std::string& note,
+                                 const FrameContext* context) {
+  const json content = json::parse(content_json, nullptr, false);
+  if (!content.is_object()) throw db::ReviewError("the correction of '" + item_id + "' is not a JSON object");
+  CorrectionResult r;
+  r.version_no = db::add_correction(db.conn(), item_id, reviewer, content.dump(), note);
+  check_content(db, item_id, content, context, r, r.version_no);
   return r;
 }
 

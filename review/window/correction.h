@@ -21,6 +21,11 @@ struct CorrectionResult {
   std::string error;     // why the checks could not run
 };
 
+// Every check on `content_json` as the item's correction, without storing anything: the window's
+// editor runs this as the reviewer types. `version_no` stays 0.
+CorrectionResult run_checks(db::WorkDb& db, const std::string& item_id, const std::string& content_json,
+                            const FrameContext* context = nullptr);
+
 // `context` is the item's frame, when the caller has it loaded; null loads it. Throws
 // db::ReviewError for bad input (nothing stored then).
 CorrectionResult save_correction(db::WorkDb& db, const std::string& item_id, const std::string& reviewer,

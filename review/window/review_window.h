@@ -7,8 +7,11 @@
 // reject (the category digits toggle categories, Enter confirms, then an optional note, Enter
 // commits; Esc cancels); E edit the annotation JSON (Ctrl+Enter saves a corrected version and
 // runs the checks on it, Esc cancels); G regenerate (a note for the drafter, Enter queues it);
-// N / Right next; B / Left back; J jump (an item id or a 1-based index, Enter goes); Q / Escape
-// quit.
+// N / Right next; B / Left back; J jump or search (an item id, a part of one, or a 1-based
+// index; Enter goes); U undo your last decision of this session (an appended retraction); F
+// filter the queue (layer=, template=, split=, seq=, status=, check=, mine); V the annotated view
+// (what the model saw) or the raw image; X boxes on or off; mouse wheel zooms the image under
+// the pointer, a drag pans it, Z resets both; ? shows the keys; Q / Escape quit.
 //
 // The blind audit (--audit) shows each sampled item's version 1 and nothing later, has no edit,
 // regenerate or override, and shows no review status, no other reviewer's name or decision.
@@ -26,6 +29,7 @@
 #include <string>
 #include <vector>
 
+#include "db/drafts_db.h"
 #include "db/review_db.h"
 #include "db/work_db.h"
 #include "review/sheet/sheet.h"
@@ -45,6 +49,11 @@ struct ReviewWindowOptions {
   bool audit = false;
   std::int64_t audit_sample = 0;
   int width = 1600, height = 900;
+  // > 0: render this many frames of the first item as fast as possible, print the frame time
+  // (p50, p99) and quit; no input is taken.
+  int bench_frames = 0;
+  // F12 writes the window as DIR/window_N.png (N = 1, 2, ...); empty: F12 does nothing.
+  std::filesystem::path screenshot_dir;
   FILE* log = stderr;  // errors and a summary line at the end; nullptr for silence
 };
 
@@ -52,7 +61,7 @@ struct ReviewWindowOptions {
 // a typed character.
 struct ReviewInput {
   enum class Key {
-    None, P, O, R, E, G, N, B, J, Q, Left, Right, Enter, Escape, Backspace, Digit,
+    None, P, O, R, E, G, N, B, J, Q, U, F, V, X, Z, Left, Right, Enter, Escape, Backspace, Digit,
   };
   Key key = Key::None;
   bool ctrl = false;
@@ -66,7 +75,20 @@ struct ReviewInput {
 
 class ReviewController {
  public:
-  enum class Mode { Browse, Categories, RejectNote, Edit, RegenerateNote, Jump, OverrideNote };
+  enum class Mode { Browse, Categories, RejectNote, Edit, RegenerateNote, Jump, OverrideNote, Filter };
+
+  // How one picture is shown: zoom >= 1 around the point (cx, cy) of the image (0-1 each).
+  struct ImageView {
+    float zoom = 1, cx = 0.5f, cy = 0.5f;
+  };
+
+  // One field of the annotation in the editor: strings as text (wrapped on screen: soft line
+  // breaks are spaces turned into newlines, and back on save), anything else as JSON.
+  struct EditField {
+    std::string key, text;
+    bool is_string = true;
+    bool had_newline = false;  // the stored string has real line breaks: not re-wrapped
+  };
 
   // Reads the queue (explicit ids, the audit sample's items, or the filter's drafted items) and
   // the reviewer's earlier decisions on it. Throws db::ReviewError for an unknown item id, an
@@ -89,15 +111,34 @@ class ReviewController {
   const std::set<int>& categories() const { return categories_; }
   const std::vector<db::IssueCategory>& category_list() const { return category_list_; }
   const std::string& text() const { return text_; }  // the note or the jump target being typed
-  std::string& edit_buffer() { return edit_; }       // the JSON being edited (ImGui writes it)
+  // The whole annotation as JSON: saved instead of the fields when it was changed (scripts and
+  // tests edit it; the window edits edit_fields()).
+  std::string& edit_buffer() { return edit_; }
   const std::string& edit_error() const { return edit_error_; }
   const std::string& message() const { return message_; }
   bool message_is_error() const { return message_error_; }
   bool audit() const { return audit_; }
 
-  // "item 3 / 40 | reviewer ana | done 2 / 40 | session 1 pass, 1 reject"
+  // Display state.
+  ImageView& image_view(int side) { return views_[side ? 1 : 0]; }  // 0 ego, 1 roadside
+  bool boxes_shown() const { return boxes_; }
+  bool raw_images() const { return raw_; }
+  bool help_shown() const { return help_; }
+  const std::string& filter_text() const { return filter_text_; }
+
+  // The editor's fields (ImGui writes their text) and the checks run on them as they are.
+  std::vector<EditField>& edit_fields() { return fields_; }
+  // Runs every check on the fields as they stand now (the window calls it shortly after the
+  // reviewer stops typing); results in live_checks(), or why they could not run.
+  void run_live_checks();
+  const std::vector<db::CheckRecord>& live_checks() const { return live_checks_; }
+  const std::string& live_error() const { return live_error_; }
+  bool live_checked() const { return live_checked_; }
+
+  // "item 3 / 40 | reviewer ana | done 2 / 40, left for me 38 | session 1 pass, 1 reject"
   std::string progress_text() const;
   size_t done() const;
+  size_t left_for_me() const { return queue_.size() - done(); }
   int session_passes() const { return passes_; }
   int session_rejects() const { return rejects_; }
 
@@ -122,6 +163,10 @@ class ReviewController {
   bool commit_jump();
   std::optional<int> decision_version(const Entry& e);
   void begin_edit();
+  bool undo();
+  bool commit_filter();
+  std::string edit_json(std::string& error) const;  // the fields as the annotation JSON
+  void set_display(bool raw, bool boxes);
 
   db::WorkDb& db_;
   std::filesystem::path spd_root_;
@@ -137,11 +182,25 @@ class ReviewController {
   char32_t swallow_char_ = 0;
   std::set<int> categories_;
   std::vector<db::IssueCategory> category_list_;
-  std::string text_, edit_, edit_error_;
+  std::string text_, edit_, edit_base_, edit_error_;
   std::string message_;
   bool message_error_ = false;
   std::map<std::string, std::set<int>> decided_;  // item -> versions this reviewer judged
   int passes_ = 0, rejects_ = 0;
+  // This session's decisions, newest last: what U takes back.
+  struct Made {
+    std::string uid, item_id, verdict;
+    int version = 0;
+  };
+  std::vector<Made> made_;
+  std::vector<db::ItemStatus> all_items_;  // the queue before any F filter
+  std::string filter_text_;
+  ImageView views_[2];
+  bool boxes_ = true, raw_ = false, help_ = false;
+  std::vector<EditField> fields_;
+  std::vector<db::CheckRecord> live_checks_;
+  std::string live_error_;
+  bool live_checked_ = false;
 };
 
 // Opens the window on $DISPLAY and runs until Q, Escape or the window is closed. Returns 0 after

@@ -1,0 +1,60 @@
+#include "db/review_retractions.h"
+
+namespace covlm::db {
+
+void migrate_review_v7(Connection& c) {
+  c.exec(R"sql(
+CREATE TABLE IF NOT EXISTS decision_retractions(
+  retraction_id INTEGER PRIMARY KEY,
+  decision_uid TEXT NOT NULL UNIQUE REFERENCES decisions(uid),
+  item_id TEXT NOT NULL REFERENCES items(item_id) ON DELETE CASCADE,
+  reviewer TEXT NOT NULL REFERENCES reviewers(name),
+  retracted_at TEXT NOT NULL,
+  source TEXT NOT NULL);
+CREATE INDEX IF NOT EXISTS decision_retractions_by_item ON decision_retractions(item_id);
+)sql");
+}
+
+Retraction retract_decision(Connection& c, const std::string& uid, const std::string& reviewer,
+                            const std::string& source) {
+  Transaction tx(c);
+  Statement s(c, "SELECT item_id, reviewer, audit FROM decisions WHERE uid = ?");
+  s.bind(1, uid);
+  if (!s.step()) throw ReviewError("no decision with uid " + uid);
+  Retraction r;
+  r.decision_uid = uid;
+  r.item_id = s.text(0);
+  if (s.text(1) != reviewer)
+    throw ReviewError("the decision on '" + r.item_id + "' is " + s.text(1) + "'s; only they can retract it");
+  if (s.integer(2) != 0) throw ReviewError("audit decisions on '" + r.item_id + "' cannot be retracted");
+  {
+    Statement q(c, "SELECT 1 FROM decision_retractions WHERE decision_uid = ?");
+    q.bind(1, uid);
+    if (q.step()) throw ReviewError("the decision on '" + r.item_id + "' is already retracted");
+  }
+  r.reviewer = reviewer;
+  r.retracted_at = now_utc(c);
+  r.source = source;
+  Statement ins(c, "INSERT INTO decision_retractions(decision_uid, item_id, reviewer, retracted_at, source) "
+                   "VALUES(?, ?, ?, ?, ?)");
+  ins.bind(1, r.decision_uid).bind(2, r.item_id).bind(3, r.reviewer).bind(4, r.retracted_at).bind(5, r.source).run();
+  tx.commit();
+  return r;
+}
+
+std::vector<Retraction> retractions(Connection& c, const std::string& item_id) {
+  Statement s(c, "SELECT decision_uid, item_id, reviewer, retracted_at, source FROM decision_retractions "
+                 "WHERE ?1 = '' OR item_id = ?1 ORDER BY retraction_id");
+  s.bind(1, item_id);
+  std::vector<Retraction> out;
+  while (s.step()) out.push_back({s.text(0), s.text(1), s.text(2), s.text(3), s.text(4)});
+  return out;
+}
+
+std::set<std::string> retracted_uids(Connection& c, const std::string& item_id) {
+  std::set<std::string> out;
+  for (auto& r : retractions(c, item_id)) out.insert(std::move(r.decision_uid));
+  return out;
+}
+
+}  // namespace covlm::db

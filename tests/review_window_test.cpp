@@ -632,6 +632,27 @@ std::string file_text(const fs::path& p) {
 
 constexpr const char* kChildTest = "ReviewWindowChild.RunsTheWindowWhenLaunchedByTheXvfbTest";
 
+// The window process on `items` of the database at `path`, on display `display`, logging to
+// logs/window.log; `extra` adds environment for ReviewWindowChild.
+pid_t start_window_child(const std::string& display, const fs::path& path, const std::vector<std::string>& items,
+                         const fs::path& logs, std::vector<std::pair<std::string, std::string>> extra = {}) {
+  std::string ids;
+  for (const auto& id : items) ids += (ids.empty() ? "" : ",") + id;
+  std::vector<std::pair<std::string, std::string>> env{{"DISPLAY", display},
+                                                       {"LIBGL_ALWAYS_SOFTWARE", "1"},
+                                                       {"COVLM_REVIEW_WINDOW_DB", path.string()},
+                                                       {"COVLM_REVIEW_WINDOW_SPD", spd_root().string()},
+                                                       {"COVLM_REVIEW_WINDOW_ITEMS", ids}};
+  env.insert(env.end(), extra.begin(), extra.end());
+  return spawn({"/proc/self/exe", std::string("--gtest_filter=") + kChildTest}, env, logs / "window.log");
+}
+
+// A fresh database's first three items (as three_items gives them).
+std::vector<std::string> items_of(const fs::path& path) {
+  db::WorkDb w(path);
+  return three_items(w);
+}
+
 // The window runs in a fresh process (this test binary again, filtered to the helper below): a
 // forked copy of a process whose thread pools (OpenCV, llvmpipe) are running is not safe to
 // draw in.
@@ -639,25 +660,12 @@ TEST(ReviewWindowXvfb, KeysRecordTheExpectedDecisions) {
   if (!on_path("Xvfb") || !on_path("xdotool"))
     GTEST_SKIP() << "needs Xvfb and xdotool on PATH (Debian: apt-get install xvfb xdotool)";
   const fs::path path = fresh_db("xvfb");
-  std::vector<std::string> items;
-  {
-    db::WorkDb w(path);
-    items = three_items(w);
-  }
+  const std::vector<std::string> items = items_of(path);
   const fs::path logs = testing::temp_dir("review-window-xvfb-logs");
   Xvfb x(logs / "xvfb.log");
   ASSERT_FALSE(x.display().empty()) << "Xvfb did not start: " << file_text(logs / "xvfb.log");
-
-  std::string ids;
-  for (const auto& id : items) ids += (ids.empty() ? "" : ",") + id;
   Spawned window;
-  window.pid = spawn({"/proc/self/exe", std::string("--gtest_filter=") + kChildTest},
-                     {{"DISPLAY", x.display()},
-                      {"LIBGL_ALWAYS_SOFTWARE", "1"},
-                      {"COVLM_REVIEW_WINDOW_DB", path.string()},
-                      {"COVLM_REVIEW_WINDOW_SPD", spd_root().string()},
-                      {"COVLM_REVIEW_WINDOW_ITEMS", ids}},
-                     logs / "window.log");
+  window.pid = start_window_child(x.display(), path, items, logs);
   XdoTool xdo(x.display(), logs / "xdotool.log");
   auto context = [&] { return "window log:\n" + file_text(logs / "window.log") + "\nxdotool log:\n" + file_text(logs / "xdotool.log"); };
 
@@ -715,16 +723,7 @@ TEST(ReviewWindowXvfb, BlindAuditKeysJudgeVersionOneOnly) {
   const fs::path logs = testing::temp_dir("review-window-xvfb-audit-logs");
   Xvfb x(logs / "xvfb.log");
   ASSERT_FALSE(x.display().empty()) << "Xvfb did not start: " << file_text(logs / "xvfb.log");
-  auto start_window = [&] {
-    return spawn({"/proc/self/exe", std::string("--gtest_filter=") + kChildTest},
-                 {{"DISPLAY", x.display()},
-                  {"LIBGL_ALWAYS_SOFTWARE", "1"},
-                  {"COVLM_REVIEW_WINDOW_DB", path.string()},
-                  {"COVLM_REVIEW_WINDOW_SPD", spd_root().string()},
-                  {"COVLM_REVIEW_WINDOW_ITEMS", item},
-                  {"COVLM_REVIEW_WINDOW_AUDIT", "1"}},
-                 logs / "window.log");
-  };
+  auto start_window = [&] { return start_window_child(x.display(), path, {item}, logs, {{"COVLM_REVIEW_WINDOW_AUDIT", "1"}}); };
   Spawned window;
   window.pid = start_window();
   XdoTool xdo(x.display(), logs / "xdotool.log");
@@ -755,26 +754,13 @@ TEST(ReviewWindowXvfb, ZoomUndoAndFilterWithRealInput) {
   if (!on_path("Xvfb") || !on_path("xdotool"))
     GTEST_SKIP() << "needs Xvfb and xdotool on PATH (Debian: apt-get install xvfb xdotool)";
   const fs::path path = fresh_db("xvfb-tools");
-  std::vector<std::string> items;
-  {
-    db::WorkDb w(path);
-    items = three_items(w);
-  }
+  const std::vector<std::string> items = items_of(path);
   const fs::path logs = testing::temp_dir("review-window-xvfb-tools-logs");
   const fs::path shots = logs / "shots";
   Xvfb x(logs / "xvfb.log");
   ASSERT_FALSE(x.display().empty()) << "Xvfb did not start: " << file_text(logs / "xvfb.log");
-  std::string ids;
-  for (const auto& id : items) ids += (ids.empty() ? "" : ",") + id;
   Spawned window;
-  window.pid = spawn({"/proc/self/exe", std::string("--gtest_filter=") + kChildTest},
-                     {{"DISPLAY", x.display()},
-                      {"LIBGL_ALWAYS_SOFTWARE", "1"},
-                      {"COVLM_REVIEW_WINDOW_DB", path.string()},
-                      {"COVLM_REVIEW_WINDOW_SPD", spd_root().string()},
-                      {"COVLM_REVIEW_WINDOW_ITEMS", ids},
-                      {"COVLM_REVIEW_WINDOW_SHOTS", shots.string()}},
-                     logs / "window.log");
+  window.pid = start_window_child(x.display(), path, items, logs, {{"COVLM_REVIEW_WINDOW_SHOTS", shots.string()}});
   XdoTool xdo(x.display(), logs / "xdotool.log");
   auto context = [&] { return "window log:\n" + file_text(logs / "window.log") + "\nxdotool log:\n" + file_text(logs / "xdotool.log"); };
   auto shot = [&](int n) {

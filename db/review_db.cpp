@@ -823,6 +823,14 @@ MergeReport merge_decisions(Connection& into, const std::string& other_path) {
     insert_decision(into, d);
     ++rep.appended;
   }
+  {
+    // The copy's undos come along for the decisions this database now has (matched by uid).
+    Statement has(into, "SELECT 1 FROM other.sqlite_master WHERE type = 'table' AND name = 'decision_retractions'");
+    if (has.step())
+      into.exec("INSERT OR IGNORE INTO main.decision_retractions(decision_uid, item_id, reviewer, retracted_at, source) "
+                "SELECT r.decision_uid, r.item_id, r.reviewer, r.retracted_at, 'merge' FROM other.decision_retractions r "
+                "WHERE r.decision_uid IN (SELECT uid FROM main.decisions) ORDER BY r.retraction_id");
+  }
   if (!found.empty()) {
     Statement last(into, "SELECT COALESCE(MAX(decision_id), 0), strftime('%Y-%m-%dT%H:%M:%fZ', 'now') FROM main.decisions");
     last.step();

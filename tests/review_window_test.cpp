@@ -393,6 +393,37 @@ TEST(ReviewController, UndoAppendsARetractionShownInTheHistory) {
   EXPECT_THROW(db::retract_decision(w.conn(), ds[0].uid, "ana"), db::ReviewError);
 }
 
+// An undo made in a reviewer's offline copy comes back with `review merge`.
+TEST(ReviewController, UndoInACheckedOutCopyMergesBack) {
+  const fs::path path = fresh_db("undo-merge");
+  const fs::path copy = testing::temp_dir("undo-merge-copy") / "copy.db";
+  std::vector<std::string> items;
+  {
+    db::WorkDb w(path);
+    items = three_items(w);
+    db::register_reviewer(w.conn(), "ana");
+    db::checkout_copy(w.conn(), copy.string());
+  }
+  {
+    db::WorkDb cw(copy);
+    ReviewController c(cw, spd_root(), options_for(copy, items, "ana"));
+    c.handle(ReviewInput::press(K::P));
+    c.handle(ReviewInput::press(K::R));
+    c.handle(ReviewInput::number(2));
+    c.handle(ReviewInput::press(K::Enter));
+    c.handle(ReviewInput::press(K::Enter));
+    EXPECT_TRUE(c.handle(ReviewInput::press(K::U)));
+  }
+  db::WorkDb w(path);
+  const db::MergeReport r = db::merge_decisions(w.conn(), copy.string());
+  EXPECT_EQ(r.appended, 2);
+  EXPECT_EQ(db::retractions(w.conn()).size(), 1u);
+  EXPECT_EQ(db::item_status(w.conn(), items[0])->status, "pass");
+  EXPECT_EQ(db::item_status(w.conn(), items[1])->status, "pending");
+  db::merge_decisions(w.conn(), copy.string());  // again: nothing new
+  EXPECT_EQ(db::retractions(w.conn()).size(), 1u);
+}
+
 TEST(ReviewController, FiltersAndSearchNarrowTheQueue) {
   const fs::path path = fresh_db("filters");
   db::WorkDb w(path);

@@ -512,7 +512,10 @@ std::vector<ItemStatus> statuses_and_latest(Connection& c, const StatusFilter& f
     // One frame's status (the window, a sheet) must not read every decision of the database.
     Statement s(c, "SELECT d.item_id, d.version_no, d.reviewer, d.verdict, d.categories, d.override_checks "
                    "FROM decisions d WHERE d.audit = 0 AND "
-                   "(?1 = '' OR d.item_id IN (SELECT item_id FROM items WHERE sample_id = ?1)) ORDER BY d.decision_id");
+                   "(?1 = '' OR d.item_id IN (SELECT item_id FROM items WHERE sample_id = ?1)) "
+                   // A retracted decision (db/review_retractions.h) no longer counts.
+                   "AND NOT EXISTS (SELECT 1 FROM decision_retractions r WHERE r.decision_uid = d.uid) "
+                   "ORDER BY d.decision_id");
     s.bind(1, f.sample_id);
     while (s.step()) {
       auto it = index.find(s.text(0));
@@ -822,6 +825,14 @@ MergeReport merge_decisions(Connection& into, const std::string& other_path) {
     d.source = "merge";
     insert_decision(into, d);
     ++rep.appended;
+  }
+  {
+    // The copy's undos come along for the decisions this database now has (matched by uid).
+    Statement has(into, "SELECT 1 FROM other.sqlite_master WHERE type = 'table' AND name = 'decision_retractions'");
+    if (has.step())
+      into.exec("INSERT OR IGNORE INTO main.decision_retractions(decision_uid, item_id, reviewer, retracted_at, source) "
+                "SELECT r.decision_uid, r.item_id, r.reviewer, r.retracted_at, 'merge' FROM other.decision_retractions r "
+                "WHERE r.decision_uid IN (SELECT uid FROM main.decisions) ORDER BY r.retraction_id");
   }
   if (!found.empty()) {
     Statement last(into, "SELECT COALESCE(MAX(decision_id), 0), strftime('%Y-%m-%dT%H:%M:%fZ', 'now') FROM main.decisions");

@@ -97,7 +97,7 @@ int ImportBatch(int argc, char** argv) {
               static_cast<long long>(r.lines), static_cast<long long>(r.files), static_cast<long long>(r.imported),
               static_cast<long long>(r.answer_errors), static_cast<long long>(r.already_imported),
               static_cast<long long>(r.unknown), static_cast<long long>(r.duplicates), static_cast<long long>(r.malformed));
-  std::printf("drafts: %lld version(s) written (%lld passed, %lld kept with failures), %lld re-ask(s); next round: %lld "
+  std::printf("drafts: %lld version(s) written (%lld passed, %lld kept with failures), %lld re-ask(s); these frames ask next round: %lld "
               "request(s) to export, %lld item(s) waiting for their frame's L2; %.1f s\n",
               static_cast<long long>(r.drafts.drafted), static_cast<long long>(r.drafts.passed),
               static_cast<long long>(r.drafts.kept_with_failures), static_cast<long long>(r.drafts.reasks),

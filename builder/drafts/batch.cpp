@@ -129,8 +129,14 @@ class ShardWriter : public BatchHooks {
     cur_.bytes += static_cast<int64_t>(head.size() + p.body->size() + 2);
     if (p.image_hashes)
       for (const auto& r : *p.image_hashes) images_[image_key(r)] = r;
-    requests_.push_back({{"custom_id", custom_id}, {"item_id", p.item_id}, {"layer", p.layer}, {"attempt", p.attempt},
-                         {"request_key", p.request_key}, {"body_sha256", p.body_sha256}, {"shard", cur_.file}});
+    // The manifest's list of requests goes to a file as it grows: memory stays bounded by one
+    // frame's work, however many requests there are.
+    if (!list_.is_open()) list_.open(dir_ / ".requests.part", std::ios::binary | std::ios::trunc);
+    list_ << (listed_++ ? ",\n  " : "  ")
+          << json{{"custom_id", custom_id}, {"item_id", p.item_id}, {"layer", p.layer}, {"attempt", p.attempt},
+                  {"request_key", p.request_key}, {"body_sha256", p.body_sha256}, {"shard", cur_.file}}
+                 .dump();
+    if (!list_) throw std::runtime_error((dir_ / ".requests.part").string() + ": cannot write");
     ++by_layer_[p.layer];
     if (cur_.requests >= shard_size_) close();
   }
@@ -146,7 +152,24 @@ class ShardWriter : public BatchHooks {
   }
 
   const std::vector<BatchShard>& shards() const { return shards_; }
-  const json& requests() const { return requests_; }
+  int64_t listed() const { return listed_; }
+  // Writes the manifest: `head` (an object) with the list of requests as its last member.
+  void write_manifest(const json& head, const fs::path& file) {
+    std::ofstream m(file, std::ios::binary | std::ios::trunc);
+    std::string text = head.dump(1);
+    text.pop_back();  // the closing brace
+    while (!text.empty() && text.back() == '\n') text.pop_back();
+    m << text << ",\n \"requests\": [\n";
+    if (list_.is_open()) {
+      list_.close();
+      std::ifstream in(dir_ / ".requests.part", std::ios::binary);
+      m << in.rdbuf();
+    }
+    m << "\n ]\n}\n";
+    m.close();
+    if (m.fail()) throw std::runtime_error(file.string() + ": cannot write");
+    fs::remove(dir_ / ".requests.part");
+  }
   const json& images() const { return images_; }
   int64_t count(const std::string& layer) const {
     const auto it = by_layer_.find(layer);
@@ -171,7 +194,8 @@ class ShardWriter : public BatchHooks {
   fs::path part_;
   BatchShard cur_;
   std::vector<BatchShard> shards_;
-  json requests_ = json::array();
+  std::ofstream list_;
+  int64_t listed_ = 0;
   json images_ = json::object();
   std::map<std::string, int64_t> by_layer_;
 };
@@ -418,7 +442,7 @@ BatchExportReport export_batch(const BatchExportOptions& o) {
     tx.commit();
   }
   rep.shards = writer.shards();
-  rep.requests = static_cast<int64_t>(writer.requests().size());
+  rep.requests = writer.listed();
   rep.l2 = writer.count("L2");
   rep.l3 = writer.count("L3");
   rep.l4 = writer.count("L4");
@@ -444,14 +468,8 @@ BatchExportReport export_batch(const BatchExportOptions& o) {
       {"counts",
        {{"requests", rep.requests}, {"L2", rep.l2}, {"L3", rep.l3}, {"L4", rep.l4},
         {"waiting_for_l2", rep.drafts.blocked}, {"drafted_from_cache", rep.drafts.drafted}}},
-      {"shards", shards},
-      {"requests", writer.requests()}};
-  {
-    std::ofstream m(stage / "manifest.json", std::ios::binary | std::ios::trunc);
-    m << manifest.dump(1) << "\n";
-    m.close();
-    if (m.fail()) throw std::runtime_error((stage / "manifest.json").string() + ": cannot write");
-  }
+      {"shards", shards}};
+  writer.write_manifest(manifest, stage / "manifest.json");
   if (fs::exists(o.out_dir)) fs::remove(o.out_dir);  // empty (checked above)
   fs::rename(stage, o.out_dir);
   rep.manifest = o.out_dir / "manifest.json";

@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "builder/drafts/batch.h"
+#include "builder/layers/layer.h"
 #include "cli/commands.h"
 #include "cli/options.h"
 #include "db/work_db.h"
@@ -55,8 +56,13 @@ int ExportBatch(int argc, char** argv) {
   } else {
     std::stringstream ss(layers.empty() ? "L2,L3,L4" : layers);
     d.layers.clear();
-    for (std::string x; std::getline(ss, x, ',');)
-      if (!x.empty()) d.layers.push_back(x);
+    for (std::string x; std::getline(ss, x, ',');) {
+      if (x.empty()) continue;
+      const auto l = parse_layer(x);
+      if (!l || !is_drafted_layer(x))
+        throw CLI::ValidationError("--layers", "'" + x + "' is not a drafted layer (expected a list of L2, L3, L4)");
+      d.layers.push_back(*l);
+    }
   }
   d.work_db = work;
   if (d.spd_root.empty())

@@ -279,7 +279,7 @@ TEST(BatchDrafting, BadInputIsReportedWithTheFileAndLine) {
 
   drafts::BatchExportOptions e;
   e.drafts = batch_options(dbp);
-  e.drafts.layers = {"L2"};
+  e.drafts.layers = {Layer::L2};
   e.drafts.limit = 3;
   e.out_dir = dbp.parent_path() / "round0";
   const auto x = drafts::export_batch(e);

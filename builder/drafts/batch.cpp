@@ -13,6 +13,7 @@
 #include <openssl/evp.h>
 
 #include "builder/drafts/batch_hooks.h"
+#include "builder/layers/layer.h"
 #include "builder/util/sha256.h"
 #include "builder/vlm/chat_reply.h"
 #include "covlm/version.h"
@@ -61,6 +62,8 @@ double since(Clock::time_point t0) { return std::chrono::duration<double>(Clock:
 // What shapes a request (and so its key): import-batch must walk with exactly these.
 json options_json(const DraftOptions& d) {
   const vlm::ClientConfig& c = d.client;
+  std::vector<std::string> layers;
+  for (const Layer l : d.layers) layers.emplace_back(layer_name(l));
   return {{"model", c.model},
           {"temperature", c.temperature},
           {"seed", c.seed},
@@ -69,7 +72,7 @@ json options_json(const DraftOptions& d) {
           {"image_pixel_budget", d.image_pixel_budget},
           {"max_attempts", d.max_attempts},
           {"max_tokens_after_cut", d.max_tokens_after_cut},
-          {"layers", d.layers},
+          {"layers", layers},
           {"prompts_file", d.prompts_file.string()},
           {"rules_file", d.rules_file.string()},
           {"templates_dir", d.templates_dir.string()}};
@@ -393,7 +396,12 @@ DraftOptions recorded_batch_options(const fs::path& work_db) {
     d.image_pixel_budget = j.at("image_pixel_budget").get<int64_t>();
     d.max_attempts = j.at("max_attempts").get<int>();
     d.max_tokens_after_cut = j.at("max_tokens_after_cut").get<int>();
-    d.layers = j.at("layers").get<std::vector<std::string>>();
+    d.layers.clear();
+    for (const auto& name : j.at("layers").get<std::vector<std::string>>()) {
+      const auto l = parse_layer(name);
+      if (!l) throw std::runtime_error(work_db.string() + ": meta '" + kOptionsMeta + "': '" + name + "' is not a layer");
+      d.layers.push_back(*l);
+    }
     d.prompts_file = j.at("prompts_file").get<std::string>();
     d.rules_file = j.at("rules_file").get<std::string>();
     d.templates_dir = j.at("templates_dir").get<std::string>();

@@ -102,6 +102,17 @@ synth::SynthOptions release_tree_options() {
   return o;
 }
 
+synth::SynthOptions review_tree_options() {
+  synth::SynthOptions o;
+  o.seed = 23;
+  o.sequences = 1;
+  o.frames = 40;
+  o.width = 640;
+  o.height = 384;
+  o.images = synth::ImageMode::KeyFrames;
+  return o;
+}
+
 std::string run_covlm(const std::string& args, int* exit_code, const std::string& prefix) {
   const std::string cmd = prefix + "'" + COVLM_BINARY + "' " + args + " 2>&1";
   std::string out;

@@ -25,6 +25,10 @@ std::filesystem::path drafted_work_db(const std::string& key, const synth::Synth
 // ego nears the intersection; small key-frame images for the annotated views.
 synth::SynthOptions release_tree_options();
 
+// The review tests' tree ("review-sheets" in the tree cache): one sequence of 40 frames with
+// 640x384 key-frame images, shared by the sheet, sheet-fit and window tests.
+synth::SynthOptions review_tree_options();
+
 // Runs the covlm binary with `args` (already quoted as the shell needs), stdout and stderr
 // together; `prefix` goes before the binary (e.g. a command that drops privileges).
 std::string run_covlm(const std::string& args, int* exit_code, const std::string& prefix = "");

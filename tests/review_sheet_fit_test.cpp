@@ -152,17 +152,6 @@ TEST(SheetSize, BelowTheReadableMinimumIsRefused) {
   EXPECT_FALSE(fs::exists(o.out / "x.png"));
 }
 
-synth::SynthOptions tree_options() {
-  synth::SynthOptions o;
-  o.seed = 23;
-  o.sequences = 1;
-  o.frames = 40;
-  o.width = 640;
-  o.height = 384;
-  o.images = synth::ImageMode::KeyFrames;
-  return o;
-}
-
 // A copy of the generated tree with one frame's ego JPEG cut to two thirds and its roadside
 // JPEG deleted.
 TEST(ReviewSheetImages, TruncatedAndMissingPicturesArePlaceholdersNamedAndCounted) {
@@ -171,8 +160,8 @@ TEST(ReviewSheetImages, TruncatedAndMissingPicturesArePlaceholdersNamedAndCounte
   } catch (const EglUnavailable& e) {
     GTEST_SKIP() << "offscreen rendering unavailable: " << e.what();
   }
-  const fs::path tree = testing::generated_tree("review-sheets", tree_options()) / "V2X-Seq-SPD";
-  const fs::path work = testing::drafted_work_db("review-sheets", tree_options(), "sheet-bad-images");
+  const fs::path tree = testing::generated_tree("review-sheets", testing::review_tree_options()) / "V2X-Seq-SPD";
+  const fs::path work = testing::drafted_work_db("review-sheets", testing::review_tree_options(), "sheet-bad-images");
   const fs::path dir = testing::temp_dir("sheet-bad-images-tree");
   const fs::path spd = dir / "V2X-Seq-SPD";
   fs::remove_all(spd);

@@ -30,21 +30,10 @@ namespace covlm::review {
 namespace {
 namespace fs = std::filesystem;
 
-synth::SynthOptions review_tree_options() {
-  synth::SynthOptions o;
-  o.seed = 23;
-  o.sequences = 1;
-  o.frames = 40;
-  o.width = 640;
-  o.height = 384;
-  o.images = synth::ImageMode::KeyFrames;
-  return o;
-}
-
-fs::path spd_root() { return testing::generated_tree("review-sheets", review_tree_options()) / "V2X-Seq-SPD"; }
+fs::path spd_root() { return testing::generated_tree("review-sheets", testing::review_tree_options()) / "V2X-Seq-SPD"; }
 
 fs::path fresh_db(const std::string& name) {
-  return testing::drafted_work_db("review-sheets", review_tree_options(), "review-sheets-" + name);
+  return testing::drafted_work_db("review-sheets", testing::review_tree_options(), "review-sheets-" + name);
 }
 
 // A key frame with both pictures on disk, for the pixel checks.

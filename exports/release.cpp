@@ -916,8 +916,10 @@ class ReleaseWriter {
                          {"file", std::string("templates/") + kCpPromptVersion + ".txt"}};
     json exported = json::object();
     for (const Layer l : kDraftedLayers) exported[std::string(layer_name(l))] = 0;
-    for (const Version* v : exported_)
-      exported[layer_of(v->v.item_id)] = exported[layer_of(v->v.item_id)].get<int>() + 1;
+    for (const Version* v : exported_) {
+      json& n = exported[layer_of(v->v.item_id)];
+      n = n.is_number() ? n.get<int>() + 1 : 1;
+    }
     const json m = {{"format", kReleaseFormat},
                     {"files", std::move(files)},
                     {"provenance",

@@ -504,11 +504,7 @@ class Drafter {
     c.params_json = job->params.dump();
     c.prompt_sha256 = r.body_sha256;
     c.image_hashes_json = job->image_hashes.dump();
-    c.status = r.status == vlm::ResultStatus::Ok          ? "ok"
-               : r.status == vlm::ResultStatus::Truncated ? "truncated"
-               : r.status == vlm::ResultStatus::HttpError ? "http_error"
-               : r.status == vlm::ResultStatus::BadResponse ? "bad_response"
-                                                            : "transport_error";
+    c.status = vlm::to_string(r.status);  // GaveUp never gets here: it is not an answer
     c.http_code = r.http_code;
     c.content = r.content;
     c.raw_response = r.raw_body;

@@ -132,6 +132,12 @@ TEST(ReviewSheetSource, BoxesComeFromTheMatchedLabelsOnTheirSides) {
   // Every box is a catalog object on a side that sees it, in its source's colour.
   const auto ctx = load_frame_context(w, f);
   ASSERT_EQ(l2.objects.size(), ctx->catalog.size());
+  // Each row names its token in the annotated views, so the reviewer can find it there.
+  for (size_t i = 0; i < ctx->catalog.size(); ++i) {
+    EXPECT_EQ(l2.objects[i].id, ctx->catalog[i].id);
+    EXPECT_EQ(l2.objects[i].view_token, ctx->catalog[i].token);
+    EXPECT_FALSE(l2.objects[i].view_token.empty());
+  }
   std::map<std::string, SourceView> source;
   for (const auto& o : ctx->catalog) source[o.id] = o.record->source;
   auto expected_box_source = [](SourceView s) {

@@ -371,15 +371,15 @@ void draw_objects(const SheetData& d, const SheetTextures& t) {
   for (const SheetObjectRow& o : d.objects)
     if (!o.queried) rows.push_back(&o);
 
-  constexpr int kColumns = 6;
-  const char* names[kColumns] = {"id", "category", "dist m", "position", "source", "motion"};
+  constexpr int kColumns = 7;
+  const char* names[kColumns] = {"id", "in views", "category", "dist m", "position", "source", "motion"};
   float widths[kColumns];
   for (int c = 0; c < kColumns; ++c) widths[c] = ImGui::CalcTextSize(names[c]).x;
   ImFont* bold = t.bold ? t.bold : ImGui::GetFont();
   for (const SheetObjectRow* o : rows) {
     const float id_w = o->queried ? bold->CalcTextSizeA(bold->FontSize, FLT_MAX, 0, o->id.c_str()).x
                                   : ImGui::CalcTextSize(o->id.c_str()).x;
-    const std::string cells[kColumns] = {"",          o->category, distance_text(o->distance_m),
+    const std::string cells[kColumns] = {"",          o->view_token, o->category, distance_text(o->distance_m),
                                          o->position, box_source_name(o->source), o->motion};
     widths[0] = std::max(widths[0], id_w);
     for (int c = 1; c < kColumns; ++c) widths[c] = std::max(widths[c], ImGui::CalcTextSize(cells[c].c_str()).x);
@@ -397,6 +397,8 @@ void draw_objects(const SheetData& d, const SheetTextures& t) {
     if (o->queried) push_font(t.bold);
     ImGui::TextUnformatted(o->id.c_str());
     if (o->queried) ImGui::PopFont();
+    ImGui::TableNextColumn();
+    ImGui::TextUnformatted(o->view_token.c_str());
     ImGui::TableNextColumn();
     ImGui::TextUnformatted(o->category.c_str());
     ImGui::TableNextColumn();

@@ -61,6 +61,9 @@ struct SheetObjectRow {
   BoxSource source = BoxSource::Both;
   std::string motion;
   bool queried = false;  // the item refers to it: listed first and highlighted
+  // Its neutral token in the annotated views (O#), so the reviewer can find the released id's
+  // object in what the model was shown; empty when the sheet has no such views.
+  std::string view_token = {};
 };
 
 // One line of an item's history: a version (who made it and how) or a decision (reviewer,

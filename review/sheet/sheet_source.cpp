@@ -249,7 +249,8 @@ void fill_frame_parts(SheetData& d, const FrameSheetInputs& in, bool raw) {
   for (const auto& o : in.context->catalog) {
     const auto source = box_source(o.record->source);
     d.objects.push_back({o.id, o.record->category, o.record->distance_m, o.record->position_bin,
-                         source.value_or(BoxSource::Both), std::string(motion_state_name(o.record->motion))});
+                         source.value_or(BoxSource::Both), std::string(motion_state_name(o.record->motion)), false,
+                         o.token});
   }
 }
 

@@ -116,6 +116,45 @@ TEST(VlmImage, EncodesAFileIntoADecodableDataUrl) {
   }
 }
 
+TEST(VlmImage, AJpegIsDecodedAtTheLargestScaleThatStillCoversTheTarget) {
+  EXPECT_EQ(jpeg_decode_scale(1920, 1080, fit_to_pixel_budget(1920, 1080, 262144)), 2);   // 960x540 for 672x384
+  EXPECT_EQ(jpeg_decode_scale(1920, 1080, fit_to_pixel_budget(1920, 1080, 1048576)), 1);  // 1344x768 needs it all
+  EXPECT_EQ(jpeg_decode_scale(4000, 3000, fit_to_pixel_budget(4000, 3000, 262144)), 4);
+  EXPECT_EQ(jpeg_decode_scale(4000, 3000, fit_to_pixel_budget(4000, 3000, 50176)), 8);
+  EXPECT_EQ(jpeg_decode_scale(1000, 700, fit_to_pixel_budget(1000, 700, 1048576)), 1);  // 992x704: a tiny upscale
+  EXPECT_EQ(jpeg_decode_scale(1344, 768, PixelSize{672, 384}), 2);  // exactly half still covers it
+}
+
+TEST(VlmImage, AReducedDecodeLooksLikeAShrinkOfTheFullPicture) {
+  const fs::path dir = testing::temp_dir("vlm_image_reduced");
+  const fs::path file = write_picture(dir, "front.jpg", 1920, 1080);
+  const EncodedImage img = encode_image_file(file, 262144);
+  const auto jpeg = base64_decode(img.base64());
+  ASSERT_TRUE(jpeg.has_value());
+  const cv::Mat sent = cv::imdecode(cv::Mat(1, static_cast<int>(jpeg->size()), CV_8UC1, const_cast<char*>(jpeg->data())),
+                                    cv::IMREAD_COLOR);
+  cv::Mat full_shrink;
+  cv::resize(cv::imread(file.string(), cv::IMREAD_COLOR), full_shrink, cv::Size(672, 384), 0, 0, cv::INTER_AREA);
+  ASSERT_EQ(sent.size(), full_shrink.size());
+  EXPECT_GT(cv::PSNR(sent, full_shrink), 30.0);
+}
+
+TEST(VlmImage, AJpegWithExifOrientationIsTurnedNotReduced) {
+  // An Exif block whose orientation 6 turns the 1920x1080 frame upright as 1080x1920.
+  const fs::path dir = testing::temp_dir("vlm_image_exif");
+  std::string bytes = read_file_bytes(write_picture(dir, "front.jpg", 1920, 1080));
+  const std::string tiff = std::string("MM\0\x2A\0\0\0\x08", 8) + std::string("\0\x01", 2) +
+                           std::string("\x01\x12\0\x03\0\0\0\x01\0\x06\0\0", 12) + std::string(4, '\0');
+  const std::string body = std::string("Exif\0\0", 6) + tiff;
+  const size_t len = body.size() + 2;
+  bytes.insert(2, std::string{'\xFF', '\xE1', static_cast<char>(len >> 8), static_cast<char>(len & 0xFF)} + body);
+  const EncodedImage img = encode_image_bytes(bytes, 262144);
+  EXPECT_EQ(img.source_width, 1080);
+  EXPECT_EQ(img.source_height, 1920);
+  EXPECT_EQ(img.width, 384);
+  EXPECT_EQ(img.height, 672);
+}
+
 TEST(VlmImage, RejectsWhatIsNotJpegOrPng) {
   EXPECT_THROW(encode_image_bytes("GIF89a....", 262144), std::runtime_error);
   EXPECT_THROW(encode_image_bytes("", 262144), std::runtime_error);
@@ -232,6 +271,26 @@ TEST(VlmImage, Base64MatchesTheRfcVectorsAndOpenSsl) {
   EXPECT_FALSE(base64_decode("Zg==Zg==").has_value());
   EXPECT_FALSE(base64_decode("Zm9v\n").has_value());
   EXPECT_FALSE(base64_decode("Z!9v").has_value());
+  EXPECT_EQ(base64_encode("foobar", "data:image/jpeg;base64,"), "data:image/jpeg;base64,Zm9vYmFy");
+  EXPECT_EQ(base64_encode("", "data:,"), "data:,");
+}
+
+TEST(VlmImage, AFileIsReadWhole) {
+  const fs::path dir = testing::temp_dir("vlm_image_read");
+  std::string bytes(3 << 20, '\0');
+  uint64_t state = 7;
+  for (auto& c : bytes) {
+    state = state * 6364136223846793005ULL + 1442695040888963407ULL;
+    c = static_cast<char>(state >> 56);
+  }
+  std::ofstream(dir / "big.bin", std::ios::binary).write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
+  std::ofstream(dir / "empty.bin", std::ios::binary).flush();
+  EXPECT_EQ(read_file_bytes(dir / "big.bin"), bytes);
+  EXPECT_EQ(read_file_bytes(dir / "empty.bin"), "");
+  EXPECT_THROW(read_file_bytes(dir / "missing.bin"), std::runtime_error);
+  if (fs::exists("/proc/self/status")) {  // a size of 0 and bytes to read all the same
+    EXPECT_NE(read_file_bytes("/proc/self/status").find("Name:"), std::string::npos);
+  }
 }
 
 }  // namespace

@@ -8,7 +8,9 @@
 
 namespace covlm::vlm {
 
-std::string base64_encode(std::string_view bytes);
+// `prefix` (a data URL's "data:image/jpeg;base64,"), then the encoding: one allocation, where
+// a concatenation would copy the encoding again.
+std::string base64_encode(std::string_view bytes, std::string_view prefix = {});
 // The decoded bytes, or nullopt when `text` is not canonical padded base64 (no whitespace).
 std::optional<std::string> base64_decode(std::string_view text);
 

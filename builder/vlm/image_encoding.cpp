@@ -10,6 +10,7 @@
 
 #include "builder/util/sha256.h"
 #include "builder/vlm/base64.h"
+#include "builder/vlm/jpeg_pass_through.h"
 
 namespace covlm::vlm {
 namespace {
@@ -35,10 +36,25 @@ EncodedImage finish(const cv::Mat& pixels, EncodedImage info) {
   info.jpeg_quality = kJpegQuality;
   info.jpeg_sha256 = sha256_hex(bytes);
   info.jpeg_size = jpeg.size();
-  info.data_url = std::string(kPrefix) + base64_encode(bytes);
+  info.data_url = base64_encode(bytes, kPrefix);
   return info;
 }
+
+int decode_flag(int scale) {
+  switch (scale) {
+    case 8: return cv::IMREAD_REDUCED_COLOR_8;
+    case 4: return cv::IMREAD_REDUCED_COLOR_4;
+    case 2: return cv::IMREAD_REDUCED_COLOR_2;
+    default: return cv::IMREAD_COLOR;
+  }
+}
 }  // namespace
+
+int jpeg_decode_scale(int width, int height, PixelSize target) {
+  for (int k : {8, 4, 2})
+    if ((width + k - 1) / k >= target.width && (height + k - 1) / k >= target.height) return k;
+  return 1;
+}
 
 PixelSize fit_to_pixel_budget(int width, int height, int64_t pixel_budget) {
   if (width <= 0 || height <= 0)
@@ -93,9 +109,18 @@ EncodedImage encode_image_bytes(std::string_view bytes, int64_t pixel_budget) {
   if (!is_jpeg(bytes) && !is_png(bytes))
     throw std::runtime_error("image encoding: not a JPEG or PNG image");
   const cv::Mat raw(1, static_cast<int>(bytes.size()), CV_8UC1, const_cast<char*>(bytes.data()));
-  const cv::Mat decoded = cv::imdecode(raw, cv::IMREAD_COLOR);
+  const auto header = is_jpeg(bytes) ? read_jpeg_size(bytes) : std::nullopt;
+  int scale = 1;
+  if (header && !header->exif)
+    scale = jpeg_decode_scale(header->width, header->height,
+                              fit_to_pixel_budget(header->width, header->height, pixel_budget));
+  cv::Mat decoded = cv::imdecode(raw, decode_flag(scale));
+  const int source_width = scale == 1 ? decoded.cols : header->width;
+  const int source_height = scale == 1 ? decoded.rows : header->height;
   if (decoded.empty()) throw std::runtime_error("image encoding: cannot decode the image");
-  const PixelSize size = fit_to_pixel_budget(decoded.cols, decoded.rows, pixel_budget);
+  const PixelSize size = fit_to_pixel_budget(source_width, source_height, pixel_budget);
+  if (scale != 1 && (decoded.cols < size.width || decoded.rows < size.height))
+    decoded = cv::imdecode(raw, cv::IMREAD_COLOR);  // a decoder that scaled otherwise
   cv::Mat resized = decoded;
   if (size.width != decoded.cols || size.height != decoded.rows) {
     const bool shrink = size.width <= decoded.cols && size.height <= decoded.rows;
@@ -105,8 +130,8 @@ EncodedImage encode_image_bytes(std::string_view bytes, int64_t pixel_budget) {
   EncodedImage info;
   info.source_kind = "bytes";
   info.source_sha256 = sha256_hex(bytes);
-  info.source_width = decoded.cols;
-  info.source_height = decoded.rows;
+  info.source_width = source_width;
+  info.source_height = source_height;
   info.pixel_budget = pixel_budget;
   return finish(resized, std::move(info));
 }

@@ -47,9 +47,16 @@ struct EncodedImage {
   std::string_view base64() const;  // data_url without its prefix
 };
 
+// The libjpeg decode scale (8, 4, 2, or 1 for a full decode) for a width x height JPEG sent at
+// `target`: the largest whose reduced picture, ceil(side / scale), still covers the target. The
+// DCT-domain reduction skips most of the decoding work and leaves the area resize a quarter of
+// the pixels or fewer (a 1920x1080 frame at 262,144 pixels: decoded at 960x540, sent 672x384).
+int jpeg_decode_scale(int width, int height, PixelSize target);
+
 // Decodes JPEG or PNG bytes (EXIF orientation applied, alpha dropped, grey made colour),
-// resizes by fit_to_pixel_budget (INTER_AREA when shrinking) and encodes. Throws
-// std::runtime_error for other formats or undecodable data.
+// resizes by fit_to_pixel_budget (INTER_AREA when shrinking) and encodes. A JPEG whose header
+// gives its size and holds no Exif block (whose orientation could swap the sides) is decoded at
+// jpeg_decode_scale. Throws std::runtime_error for other formats or undecodable data.
 EncodedImage encode_image_bytes(std::string_view bytes, int64_t pixel_budget);
 EncodedImage encode_image_file(const std::filesystem::path& path, int64_t pixel_budget);
 

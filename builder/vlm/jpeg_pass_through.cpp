@@ -46,7 +46,7 @@ std::optional<EncodedImage> pass_through_jpeg(std::string_view bytes, int64_t pi
   e.jpeg_quality = 0;  // not re-encoded: the file's own
   e.jpeg_sha256 = e.source_sha256;
   e.jpeg_size = bytes.size();
-  e.data_url = "data:image/jpeg;base64," + base64_encode(bytes);
+  e.data_url = base64_encode(bytes, "data:image/jpeg;base64,");
   return e;
 }
 

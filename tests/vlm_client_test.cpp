@@ -22,6 +22,7 @@
 #include "builder/util/sha256.h"
 #include "builder/vlm/client.h"
 #include "tests/dead_port.h"
+#include "tests/loopback_listen.h"
 
 namespace covlm::vlm {
 namespace {
@@ -42,15 +43,8 @@ class FakeVlmServer {
     server_.set_tcp_nodelay(true);  // else Nagle and delayed ACKs add ~40 ms per answer
     server_.Post("/v1/chat/completions",
                  [this](const httplib::Request& req, httplib::Response& res) { handle(req, res); });
-    // httplib listens with a backlog of 5; a burst of new connections overflows it and the
-    // dropped SYNs come back a second later. Note the socket, then listen again, wider.
-    server_.set_socket_options([this](socket_t sock) {
-      httplib::default_socket_options(sock);
-      listen_fd_ = sock;
-    });
-    port_ = server_.bind_to_any_port("127.0.0.1");
-    if (port_ <= 0 || ::listen(listen_fd_, 256) != 0)
-      throw std::runtime_error("FakeVlmServer: listen failed");
+    port_ = testing::bind_loopback(server_);
+    if (port_ <= 0) throw std::runtime_error("FakeVlmServer: listen failed");
     thread_ = std::thread([this] { server_.listen_after_bind(); });
     while (!server_.is_running()) std::this_thread::sleep_for(1ms);
   }
@@ -183,7 +177,6 @@ class FakeVlmServer {
   }
 
   httplib::Server server_;
-  int listen_fd_ = -1;
   int port_ = 0;
   std::thread thread_;
   std::atomic<bool> stopping_{false};
@@ -334,6 +327,38 @@ TEST(VlmClient, SendsTheSpecBodyAndReadsTheReply) {
   EXPECT_EQ(body_b["max_tokens"], 256);
   EXPECT_FALSE(body_b.contains("response_format"));
   EXPECT_EQ(results[1].status, ResultStatus::Ok);
+}
+
+TEST(VlmClient, ABodyBuiltAtSubmitIsTheBodySentAndResentOnARetry) {
+  FakeVlmServer server;
+  VlmClient client(quick_config({server.base_url()}));
+  auto request = [](const std::string& key, int fail_times) {
+    Request r = scripted({{"key", key}, {"fail_times", fail_times}, {"status", 503}});
+    r.parts.push_back(image_part("data:image/jpeg;base64,RUdPLUZST05U"));
+    return r;
+  };
+  // From another thread, as eval run's workers submit.
+  std::thread([&] {
+    client.submit(request("now", 1), VlmClient::BuildBody::Now);
+    client.submit(request("later", 1));
+  }).join();
+  std::map<std::string, Result> got;
+  client.run_until_done([&](Result&& r) { got[r.caller_id] = std::move(r); });
+  ASSERT_EQ(got.size(), 2u);
+  for (const std::string key : {"now", "later"}) {
+    SCOPED_TRACE(key);
+    ASSERT_EQ(got[key].status, ResultStatus::Ok) << got[key].error;
+    EXPECT_EQ(got[key].attempts, 2);
+    EXPECT_EQ(got[key].body_sha256, sha256_hex(server.raw_body(key)));
+    EXPECT_GT(got[key].elapsed_s, 0);
+  }
+  // The same request either way: only the directive's key differs.
+  json now = server.body("now"), later = server.body("later");
+  EXPECT_EQ(now["messages"][0]["content"][1], later["messages"][0]["content"][1]);
+  EXPECT_EQ(now["messages"][0]["content"][2]["image_url"]["url"], "data:image/jpeg;base64,RUdPLUZST05U");
+  now.erase("messages");
+  later.erase("messages");
+  EXPECT_EQ(now, later);
 }
 
 TEST(VlmClient, NoKeyConfiguredMeansNoAuthorizationHeader) {

@@ -30,7 +30,7 @@ using json = nlohmann::json;
 
 struct Job {
   Ticket ticket = 0;
-  Request request;  // until the first attempt builds the body; then its parts are released
+  Request request;  // until the body is built; then its parts are released
   Sampling sampling;
   std::string body;
   std::string body_sha256;
@@ -190,12 +190,13 @@ struct VlmClient::Impl {
     if (config.log) config.log(redact(line, api_key));
   }
 
-  Ticket submit(Request request) {
+  Ticket submit(Request request, VlmClient::BuildBody when) {
     validate_request(request);
     auto job = std::make_unique<Job>();
     job->ticket = next_ticket++;
     job->sampling = sampling_for(config, request);
     job->request = std::move(request);
+    if (when == VlmClient::BuildBody::Now) build(*job);
     const Ticket ticket = job->ticket;
     {
       std::lock_guard<std::mutex> lock(inbox_mutex);
@@ -204,6 +205,14 @@ struct VlmClient::Impl {
     }
     curl_multi_wakeup(multi);
     return ticket;
+  }
+
+  static void build(Job& job) {
+    job.body = build_chat_body(job.sampling, job.request);
+    job.body_sha256 = sha256_hex(job.body);
+    job.request.parts.clear();  // the body holds the only copy the transfers need
+    job.request.parts.shrink_to_fit();
+    job.built = true;
   }
 
   void drain_inbox() {
@@ -229,14 +238,8 @@ struct VlmClient::Impl {
   // result now rather than vanish from the queues.
   void start(Job& job, int endpoint, Clock::time_point now, std::vector<Result>& done) {
     try {
-      if (!job.built) {
-        job.body = build_chat_body(job.sampling, job.request);
-        job.body_sha256 = sha256_hex(job.body);
-        job.request.parts.clear();  // the body holds the only copy the transfers need
-        job.request.parts.shrink_to_fit();
-        job.built = true;
-        job.first_start = now;
-      }
+      if (!job.built) build(job);
+      if (job.first_start == Clock::time_point{}) job.first_start = now;
       auto transfer = std::make_unique<Transfer>();
       transfer->ticket = job.ticket;
       transfer->endpoint = endpoint;
@@ -392,7 +395,7 @@ struct VlmClient::Impl {
     r.ticket = job.ticket;
     r.caller_id = job.request.caller_id;
     r.attempts = job.attempts;
-    r.elapsed_s = job.built ? seconds_between(job.first_start, now) : 0.0;
+    r.elapsed_s = job.first_start != Clock::time_point{} ? seconds_between(job.first_start, now) : 0.0;
     r.sampling = job.sampling;
     r.body_sha256 = job.body_sha256;
     return r;
@@ -510,7 +513,7 @@ struct VlmClient::Impl {
 VlmClient::VlmClient(ClientConfig config) : impl_(std::make_unique<Impl>(std::move(config))) {}
 VlmClient::~VlmClient() = default;
 
-Ticket VlmClient::submit(Request request) { return impl_->submit(std::move(request)); }
+Ticket VlmClient::submit(Request request, BuildBody when) { return impl_->submit(std::move(request), when); }
 
 std::vector<Result> VlmClient::poll(int max_wait_ms) { return impl_->poll(max_wait_ms); }
 

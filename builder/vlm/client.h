@@ -67,9 +67,15 @@ class VlmClient {
   VlmClient(const VlmClient&) = delete;
   VlmClient& operator=(const VlmClient&) = delete;
 
+  // When a request's JSON body is built. On first send it is built by the polling thread, and
+  // only the request's shared image parts wait in the queue. Now builds it in the caller's
+  // thread, which keeps the work off the event loop for a caller that submits from several
+  // threads; the queue then holds whole bodies, so the caller bounds it.
+  enum class BuildBody { OnFirstSend, Now };
+
   // Queues a request (validated here: std::invalid_argument). Safe from any thread; wakes a
-  // poll() in progress. The body is built when the request is first sent.
-  Ticket submit(Request request);
+  // poll() in progress.
+  Ticket submit(Request request, BuildBody when = BuildBody::OnFirstSend);
 
   // One turn of the event loop: starts what the caps allow, moves transfers, and returns the
   // results finished in this turn, waiting at most max_wait_ms for something to happen.

@@ -353,7 +353,7 @@ class Runner {
         r.caller_id = std::to_string(ji);
         for (const auto& im : j.images) r.parts.push_back(vlm::image_part(vlm::data_url_of(get(im, j.budget))));
         r.parts.push_back(vlm::text_part(j.text));
-        client_->submit(std::move(r));
+        client_->submit(std::move(r), vlm::VlmClient::BuildBody::Now);  // the queue is bounded by target
       } catch (const std::exception& e) {
         std::lock_guard<std::mutex> l(m_);
         errors_.push_back(j.sample_id + " " + j.condition + ": " + e.what());
@@ -468,13 +468,20 @@ RunReport run_model_eval(const RunOptions& o) {
   json params = {{"temperature", config.temperature}, {"seed", config.seed}, {"max_tokens", config.max_tokens},
                  {"extra_body", extra},
                  {"prompt_version", o.task == Task::Cdqa ? kCdqaRunPromptVersion : sel.rows[0].value.value("prompt_version", "")}};
+  // Every file's hash, on every core: a request's key names its images by content.
   std::map<fs::path, std::string> file_sha;
+  for (const Job& j : jobs)
+    for (const auto& im : j.images) file_sha.emplace(im.path, "");
+  {
+    std::vector<std::pair<const fs::path, std::string>*> slots;
+    for (auto& entry : file_sha) slots.push_back(&entry);
+    parallel_for(slots.size(), o.encode_threads, [&](size_t i) { slots[i]->second = sha256_file_hex(slots[i]->first); });
+  }
   for (Job& j : jobs) {
     std::vector<std::string> keys;
     for (auto& im : j.images) {
-      auto [it, fresh] = file_sha.emplace(im.path, "");
-      if (fresh) it->second = sha256_file_hex(im.path);
-      im.file_key = it->second + "@" + std::to_string(j.budget);
+      const std::string& sha = file_sha.at(im.path);
+      im.file_key = sha + "@" + std::to_string(j.budget);
       im.key = (im.blank_like ? "blank-like:" : "") + im.file_key;
       keys.push_back(im.key);
     }

@@ -13,6 +13,7 @@
 #include "builder/drafts/drafting.h"
 #include "db/work_db.h"
 #include "tests/loopback_answers.h"
+#include "tests/loopback_listen.h"
 
 #include <CLI/CLI.hpp>
 #include <httplib.h>
@@ -103,7 +104,8 @@ int main(int argc, char** argv) {
   server.Get("/v1/models", [](const httplib::Request&, httplib::Response& res) {
     res.set_content(R"({"object":"list","data":[{"id":"Qwen/Qwen3-VL-32B-Instruct","object":"model"}]})", "application/json");
   });
-  const int port = server.bind_to_any_port("127.0.0.1");
+  const int port = covlm::testing::bind_loopback(server);
+  if (port <= 0) throw std::runtime_error("cannot listen on 127.0.0.1");
   std::thread t([&] { server.listen_after_bind(); });
   while (!server.is_running()) std::this_thread::sleep_for(std::chrono::milliseconds(1));
 

@@ -12,6 +12,7 @@
 #include "builder/util/sha256.h"
 #include "builder/vlm/base64.h"
 #include "tests/loopback_eval_model.h"
+#include "tests/loopback_listen.h"
 
 #include <CLI/CLI.hpp>
 #include <httplib.h>
@@ -39,34 +40,53 @@ class LoopbackModel {
     server_.Get("/v1/models", [this](const httplib::Request&, httplib::Response& res) {
       res.set_content(json{{"object", "list"}, {"data", {{{"id", name_}, {"object", "model"}}}}}.dump(), "application/json");
     });
-    server_.Post("/v1/chat/completions", [this](const httplib::Request& req, httplib::Response& res) {
+    server_.Post("/v1/chat/completions", [this](const httplib::Request& req, httplib::Response& res,
+                                                 const httplib::ContentReader& read) {
+      // The body into one buffer sized from its length (with simdjson's padding): httplib's own
+      // reading grows a string 4 kB at a time, and those copies, on the cores the client
+      // shares, were the stand-in's largest cost.
+      std::string request_body;
+      const std::string length = req.get_header_value("Content-Length");
+      request_body.reserve((length.empty() ? 0 : std::stoull(length)) + simdjson::SIMDJSON_PADDING);
+      read([&](const char* data, size_t n) {
+        request_body.append(data, n);
+        return true;
+      });
       const auto t0 = Clock::now();
       ++requests_;
       // simdjson: a CDQA body is two data URLs of a few hundred kB; parsing them with a slower
       // parser would make the loopback server, not the client, the thing measured.
+      // An image is decoded and hashed only when the answer needs it (a CP prompt's first): the
+      // stand-in's work shares the cores with the client measured.
       std::string text;
-      std::vector<std::string> images;
+      std::vector<std::string_view> images;  // the data URLs' base64, in the parser's document
       {
         thread_local simdjson::dom::parser parser;
         simdjson::dom::element body;
-        if (!parser.parse(req.body).get(body)) {
+        if (!parser.parse(request_body).get(body)) {
           simdjson::dom::array content;
           if (!body["messages"].at(0)["content"].get_array().get(content))
             for (simdjson::dom::element p : content) {
               std::string_view type, value;
               if (p["type"].get_string().get(type)) continue;
               if (type == "text" && !p["text"].get_string().get(value)) text += std::string(value) + "\n";
-              if (type == "image_url" && !p["image_url"]["url"].get_string().get(value)) {
-                const auto bytes = covlm::vlm::base64_decode(value.substr(value.find(',') + 1));
-                images.push_back(bytes ? covlm::sha256_hex(*bytes) : "");
-              }
+              if (type == "image_url" && !p["image_url"]["url"].get_string().get(value))
+                images.emplace_back(value.substr(value.find(',') + 1));
             }
         }
       }
+      auto image_sha = [&](size_t k) -> std::optional<std::string> {
+        if (k >= images.size()) return std::nullopt;
+        const auto bytes = covlm::vlm::base64_decode(images[k]);
+        return bytes ? covlm::sha256_hex(*bytes) : "";
+      };
       // A fixed share of the prompts (by their content) gets a useless answer.
-      const std::string h = covlm::sha256_hex(text + (images.empty() ? "" : images.back()));
-      const bool garbage = static_cast<double>(std::stoul(h.substr(0, 4), nullptr, 16) % 10000) < garbage_pct_ * 100;
-      const std::string content = garbage ? "I cannot tell from these images." : oracle_.answer(text, images);
+      bool garbage = false;
+      if (garbage_pct_ > 0) {
+        const std::string h = covlm::sha256_hex(text + (images.empty() ? "" : *image_sha(images.size() - 1)));
+        garbage = static_cast<double>(std::stoul(h.substr(0, 4), nullptr, 16) % 10000) < garbage_pct_ * 100;
+      }
+      const std::string content = garbage ? "I cannot tell from these images." : oracle_.answer(text, [&] { return image_sha(0); });
       // The answer takes delay_ms from arrival, whatever the decoding above cost.
       std::this_thread::sleep_until(t0 + std::chrono::milliseconds(delay_ms_));
       res.set_content(json{{"id", "x"},
@@ -76,9 +96,12 @@ class LoopbackModel {
                                          {"finish_reason", "stop"}}}},
                            {"usage", {{"prompt_tokens", 1000}, {"completion_tokens", 80}}}}
                           .dump(),
-                      "application/json");
+                      // With a parameter the type is one cpp-httplib does not compress: vLLM
+                      // never compresses, and brotli on the shared cores was a cost of the
+                      // stand-in server charged to the client.
+                      "application/json; charset=utf-8");
     });
-    port_ = port > 0 ? (server_.bind_to_port("127.0.0.1", port) ? port : -1) : server_.bind_to_any_port("127.0.0.1");
+    port_ = covlm::testing::bind_loopback(server_, port);
     if (port_ < 0) throw std::runtime_error("cannot listen on 127.0.0.1:" + std::to_string(port));
     thread_ = std::thread([this] { server_.listen_after_bind(); });
     while (!server_.is_running()) std::this_thread::sleep_for(std::chrono::milliseconds(1));

@@ -27,6 +27,7 @@
 
 #include "builder/vlm/client.h"
 #include "builder/vlm/image_cache.h"
+#include "tests/loopback_listen.h"
 
 namespace {
 namespace fs = std::filesystem;
@@ -99,15 +100,7 @@ std::string canned_reply() {
                 std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms));
                 answer(req, res);
               });
-  // httplib listens with a backlog of 5; a burst of 32 new connections would overflow it and
-  // the dropped SYNs come back a second later. Note the socket, then listen again, wider.
-  int listen_fd = -1;
-  server.set_socket_options([&listen_fd](socket_t sock) {
-    httplib::default_socket_options(sock);
-    listen_fd = sock;
-  });
-  int port = server.bind_to_any_port("127.0.0.1");
-  if (port <= 0 || ::listen(listen_fd, 1024) != 0) port = -1;
+  const int port = covlm::testing::bind_loopback(server);
   if (::write(port_pipe, &port, sizeof port) != static_cast<ssize_t>(sizeof port) || port < 0)
     _exit(1);
   ::close(port_pipe);

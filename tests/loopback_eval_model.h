@@ -6,7 +6,9 @@
 
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <map>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <vector>
@@ -50,11 +52,18 @@ class EvalOracle {
   // `text`: the request's text parts (a trailing newline is ignored); `images`: the SHA-256 of
   // each image's bytes, in order.
   std::string answer(std::string text, const std::vector<std::string>& images) const {
+    return answer(std::move(text), [&]() -> std::optional<std::string> {
+      return images.empty() ? std::nullopt : std::optional<std::string>(images[0]);
+    });
+  }
+  // The same, asking for the first image's SHA-256 only when the text is not a CDQA prompt's:
+  // a server that skips hashing the images it does not need leaves the cores to the client.
+  std::string answer(std::string text, const std::function<std::optional<std::string>()>& first_image_sha) const {
     if (!text.empty() && text.back() == '\n') text.pop_back();
     if (const auto t = cdqa_sample_of_text_.find(text); t != cdqa_sample_of_text_.end())
       return "```json\n" + cdqa_answers_.at(t->second).dump() + "\n```";
-    if (!images.empty())
-      if (const auto e = cp_sample_of_ego_.find(images[0]); e != cp_sample_of_ego_.end())
+    if (const auto sha = first_image_sha())
+      if (const auto e = cp_sample_of_ego_.find(*sha); e != cp_sample_of_ego_.end())
         return cp_answer_.at(e->second).dump();
     return "unknown prompt";
   }

@@ -14,6 +14,7 @@
 #include "db/work_db.h"
 #include "tests/fixtures.h"
 #include "tests/loopback_answers.h"
+#include "tests/loopback_listen.h"
 
 #include <httplib.h>
 #include <fcntl.h>
@@ -75,7 +76,8 @@ class ModelServer {
       for (const auto& m : served_) data.push_back({{"id", m}, {"object", "model"}, {"owned_by", "loopback"}});
       res.set_content(json{{"object", "list"}, {"data", data}}.dump(), "application/json");
     });
-    port_ = server_.bind_to_any_port("127.0.0.1");
+    port_ = bind_loopback(server_);
+    if (port_ <= 0) throw std::runtime_error("ModelServer: cannot listen on 127.0.0.1");
     thread_ = std::thread([this] { server_.listen_after_bind(); });
     while (!server_.is_running()) std::this_thread::sleep_for(1ms);
   }

@@ -97,8 +97,10 @@ int Import(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
   db::WorkDb w(work);
   const auto r = db::import_decision_file(w.conn(), file, reviewer, audit, new_reviewer);
-  std::printf("imported %lld decision(s) from %s (%lld already present)\n", static_cast<long long>(r.imported),
+  std::printf("imported %lld decision(s) from %s (%lld already present)", static_cast<long long>(r.imported),
               file.c_str(), static_cast<long long>(r.already_present));
+  if (r.retracted > 0) std::printf("; %lld retracted, as the file says", static_cast<long long>(r.retracted));
+  std::printf("\n");
   return 0;
 }
 

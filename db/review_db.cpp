@@ -9,6 +9,7 @@
 #include "builder/layers/layer.h"
 #include "builder/util/sha256.h"
 #include "db/audit_db.h"
+#include "db/review_retractions.h"
 
 namespace covlm::db {
 namespace {
@@ -134,6 +135,8 @@ struct ValidationContext {
 
 // Checks one decision and resolves its defaults; writes nothing. Throws ReviewError.
 Decision validate(Connection& c, const DecisionInput& in, ValidationContext& vc) {
+  if (!in.retracted_at.empty() && in.audit)
+    throw ReviewError("field 'retracted_at': audit decisions on '" + in.item_id + "' are never retracted");
   std::string why;
   if (!parse_item_id(in.item_id, &why)) throw ReviewError(why);
   if (!item_exists(c, in.item_id)) throw ReviewError("unknown item '" + in.item_id + "'");
@@ -193,6 +196,7 @@ Decision validate(Connection& c, const DecisionInput& in, ValidationContext& vc)
   d.source = in.source;
   d.audit = in.audit;
   d.decided_at = in.decided_at.empty() ? now_utc(c) : in.decided_at;
+  d.retracted_at = in.retracted_at;
   d.uid = !in.uid.empty() ? in.uid
                           : sha256_hex(json::array({d.item_id, d.version_no, d.reviewer, d.verdict, d.categories,
                                                     d.note, d.decided_at, d.audit})
@@ -404,13 +408,14 @@ namespace {
 // Validates a batch: the decisions to write (uids already stored, or twice in the batch, are
 // counted in `present`) and one error line per bad input.
 std::vector<Decision> prepare(Connection& c, const std::vector<DecisionInput>& ds, ValidationContext& vc,
-                              std::vector<std::string>& errors, int64_t& present) {
+                              std::vector<std::string>& errors, int64_t& present, std::vector<Retraction>& retractions) {
   std::vector<Decision> out;
   std::set<std::string> uids;
   out.reserve(ds.size());
   for (const auto& in : ds) {
     try {
       Decision d = validate(c, in, vc);
+      if (!d.retracted_at.empty()) retractions.push_back({d.uid, d.item_id, d.reviewer, d.retracted_at, in.source});
       if (uid_stored(c, d.uid) || !uids.insert(d.uid).second) {
         ++present;
         continue;
@@ -429,24 +434,31 @@ std::vector<std::string> decision_errors(Connection& c, const std::vector<Decisi
   ValidationContext vc{category_lookup(c), reviewers(c), {}};
   std::vector<std::string> errors;
   int64_t present = 0;
-  prepare(c, ds, vc, errors, present);
+  std::vector<Retraction> retractions;
+  prepare(c, ds, vc, errors, present, retractions);
   return errors;
 }
 
-std::vector<Decision> record_decisions(Connection& c, const std::vector<DecisionInput>& ds, int64_t* already_present) {
+std::vector<Decision> record_decisions(Connection& c, const std::vector<DecisionInput>& ds, int64_t* already_present,
+                                       int64_t* retracted) {
   ValidationContext vc{category_lookup(c), reviewers(c), {}};
   Transaction tx(c);
   std::vector<std::string> errors;
   int64_t present = 0;
-  std::vector<Decision> out = prepare(c, ds, vc, errors, present);
+  std::vector<Retraction> retractions;
+  std::vector<Decision> out = prepare(c, ds, vc, errors, present, retractions);
   if (!errors.empty())
     throw ReviewError(errors.size() == 1 ? errors[0]
                                          : std::to_string(errors.size()) + " bad decisions, none recorded:\n  " +
                                                join(errors, "\n  "));
   for (const auto& name : vc.to_register) register_reviewer(c, name, /*allow_similar=*/true);
   for (auto& d : out) insert_decision(c, d);
+  // After the decisions, so a retraction of one imported in the same file finds it.
+  int64_t added = 0;
+  for (const auto& r : retractions) added += append_retraction(c, r) ? 1 : 0;
   tx.commit();
   if (already_present) *already_present = present;
+  if (retracted) *retracted = added;
   return out;
 }
 
@@ -456,6 +468,12 @@ std::vector<Decision> decisions(Connection& c, const std::string& item_id, bool 
   s.bind(1, item_id).bind(2, audit ? 1 : 0);
   std::vector<Decision> out;
   while (s.step()) out.push_back(read_decision(s));
+  if (!audit) {
+    std::map<std::string, std::string> when;
+    for (auto& r : retractions(c, item_id)) when[r.decision_uid] = std::move(r.retracted_at);
+    for (auto& d : out)
+      if (const auto it = when.find(d.uid); it != when.end()) d.retracted_at = it->second;
+  }
   return out;
 }
 

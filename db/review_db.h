@@ -115,6 +115,10 @@ struct DecisionInput {
   bool audit = false;                   // the blind two-reviewer audit, kept apart
   std::string decided_at;               // default: now (UTC, ISO 8601)
   std::string uid;                      // default: derived; a uid already stored is skipped
+  // When the reviewer took this decision back (an exported decision carries its undo): the
+  // retraction is recorded with it, or for it when the decision is already stored. Not for
+  // the audit, whose decisions are never retracted.
+  std::string retracted_at;
   bool new_reviewer = false;            // register the reviewer if unknown (even a near-duplicate)
   std::string where;                    // "file:line" for the error message
 };
@@ -132,6 +136,7 @@ struct Decision {
   bool audit = false;
   std::string content_sha256;   // of the version judged
   std::string override_checks;  // non-empty: passed although a check fails
+  std::string retracted_at;     // "" unless taken back (review_retractions.h)
 };
 
 // Validates and appends one decision in its own transaction (durable when this returns with a
@@ -140,8 +145,9 @@ Decision record_decision(Connection& c, const DecisionInput& d);
 // All or nothing: every decision is validated before any is written, and every bad one is
 // named in the error. Inputs whose uid is already stored are skipped (counted in
 // already_present when given).
+// Inputs with retracted_at add their retraction, once (counted in retracted when given).
 std::vector<Decision> record_decisions(Connection& c, const std::vector<DecisionInput>& ds,
-                                       int64_t* already_present = nullptr);
+                                       int64_t* already_present = nullptr, int64_t* retracted = nullptr);
 // The error lines record_decisions would give (empty: every input is valid); writes nothing.
 std::vector<std::string> decision_errors(Connection& c, const std::vector<DecisionInput>& ds);
 std::vector<Decision> decisions(Connection& c, const std::string& item_id = "", bool audit = false);

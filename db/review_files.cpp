@@ -114,6 +114,7 @@ void to_input(const Row& r, const std::string& where, const std::string& default
   }
   if (const std::string h = get("content_sha256"); !h.empty()) d.content_sha256 = h;
   d.override_checks = get("override_checks");
+  d.retracted_at = get("retracted_at");
   d.uid = get("uid");
   // Without a uid or a time, the row is identified by the file's bytes and its line: the same
   // file twice is one import, the same row in a later file is a new decision.
@@ -212,7 +213,7 @@ ImportReport import_decision_file(Connection& c, const std::string& path, const 
     for (const auto& e : errors) m += "\n  " + e;
     throw ReviewError(m);
   }
-  rep.imported = static_cast<int64_t>(record_decisions(c, f.decisions, &rep.already_present).size());
+  rep.imported = static_cast<int64_t>(record_decisions(c, f.decisions, &rep.already_present, &rep.retracted).size());
   return rep;
 }
 
@@ -224,14 +225,16 @@ std::string decisions_text(const std::vector<Decision>& ds, const std::string& f
   };
   std::string text;
   if (format == "csv")
-    text = "item_id,version,reviewer,round,verdict,categories,note,source,decided_at,uid,content_sha256,override_checks\n";
+    text = "item_id,version,reviewer,round,verdict,categories,note,source,decided_at,uid,content_sha256,override_checks,"
+           "retracted_at\n";
   for (const auto& d : ds) {
     if (format == "csv") {
       std::string cats;
       for (const auto& c : d.categories) cats += (cats.empty() ? "" : ";") + c;
       text += csv(d.item_id) + "," + std::to_string(d.version_no) + "," + csv(d.reviewer) + "," +
               std::to_string(d.round) + "," + d.verdict + "," + csv(cats) + "," + csv(d.note) + "," + d.source + "," +
-              d.decided_at + "," + d.uid + "," + d.content_sha256 + "," + csv(d.override_checks) + "\n";
+              d.decided_at + "," + d.uid + "," + d.content_sha256 + "," + csv(d.override_checks) + "," + d.retracted_at +
+              "\n";
     } else {
       nlohmann::ordered_json j = {{"item_id", d.item_id},       {"version", d.version_no},
                                   {"reviewer", d.reviewer},     {"round", d.round},
@@ -240,6 +243,7 @@ std::string decisions_text(const std::vector<Decision>& ds, const std::string& f
                                   {"decided_at", d.decided_at}, {"uid", d.uid},
                                   {"content_sha256", d.content_sha256}};
       if (!d.override_checks.empty()) j["override_checks"] = d.override_checks;
+      if (!d.retracted_at.empty()) j["retracted_at"] = d.retracted_at;
       text += j.dump() + "\n";
     }
   }

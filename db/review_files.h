@@ -5,8 +5,9 @@
 //   item_id, reviewer, verdict (pass | reject), categories (a list, or "2;3" in one field), note,
 //   decided_at, version (default: the current version; the audit: 1), content_sha256 (the
 //   text judged; must be that version's), override_checks, uid (a decision already stored is
-//   skipped, so importing a file twice changes nothing). round and source are written, ignored
-//   on reading. A UTF-8 byte-order mark is skipped.
+//   skipped, so importing a file twice changes nothing), retracted_at (the reviewer took the
+//   decision back: the retraction comes with it, also onto the decision already stored). round
+//   and source are written, ignored on reading. A UTF-8 byte-order mark is skipped.
 #pragma once
 
 #include <string>
@@ -26,14 +27,14 @@ struct DecisionFile {
 DecisionFile read_decision_file(const std::string& path, const std::string& default_reviewer, bool audit);
 
 struct ImportReport {
-  int64_t imported = 0, already_present = 0;
+  int64_t imported = 0, already_present = 0, retracted = 0;  // retracted: retractions added
 };
 // Reads and records the file all or nothing; throws ReviewError listing every bad row
 // (file:line), both unreadable rows and refused decisions.
 ImportReport import_decision_file(Connection& c, const std::string& path, const std::string& default_reviewer,
                                   bool audit, bool new_reviewers);
 
-// "jsonl" or "csv", oldest first.
+// "jsonl" or "csv", oldest first, each with its retraction's time when it has one.
 std::string decisions_text(const std::vector<Decision>& ds, const std::string& format);
 
 }  // namespace covlm::db

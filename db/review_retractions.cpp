@@ -35,11 +35,16 @@ Retraction retract_decision(Connection& c, const std::string& uid, const std::st
   r.reviewer = reviewer;
   r.retracted_at = now_utc(c);
   r.source = source;
-  Statement ins(c, "INSERT INTO decision_retractions(decision_uid, item_id, reviewer, retracted_at, source) "
-                   "VALUES(?, ?, ?, ?, ?)");
-  ins.bind(1, r.decision_uid).bind(2, r.item_id).bind(3, r.reviewer).bind(4, r.retracted_at).bind(5, r.source).run();
+  append_retraction(c, r);
   tx.commit();
   return r;
+}
+
+bool append_retraction(Connection& c, const Retraction& r) {
+  Statement ins(c, "INSERT OR IGNORE INTO decision_retractions(decision_uid, item_id, reviewer, retracted_at, source) "
+                   "VALUES(?, ?, ?, ?, ?)");
+  ins.bind(1, r.decision_uid).bind(2, r.item_id).bind(3, r.reviewer).bind(4, r.retracted_at).bind(5, r.source).run();
+  return c.changes() > 0;
 }
 
 std::vector<Retraction> retractions(Connection& c, const std::string& item_id) {

@@ -25,6 +25,9 @@ struct Retraction {
 // figures count every blind verdict). Throws ReviewError naming what is wrong.
 Retraction retract_decision(Connection& c, const std::string& uid, const std::string& reviewer,
                             const std::string& source = "window");
+// Appends the retraction of a stored decision inside the caller's transaction, unless it has
+// one; true when it was added. The caller has checked who may retract it.
+bool append_retraction(Connection& c, const Retraction& r);
 // The retractions of an item's decisions ("" = every item), oldest first.
 std::vector<Retraction> retractions(Connection& c, const std::string& item_id = "");
 std::set<std::string> retracted_uids(Connection& c, const std::string& item_id = "");

@@ -55,6 +55,7 @@ class Connection {
   int user_version();
   void set_user_version(int v);
   int64_t last_insert_rowid() const { return sqlite3_last_insert_rowid(db_); }
+  int64_t changes() const { return sqlite3_changes64(db_); }  // rows the last statement changed
 
  private:
   sqlite3* db_ = nullptr;

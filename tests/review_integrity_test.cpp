@@ -12,6 +12,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <sstream>
+#include <tuple>
 
 #include "builder/util/sha256.h"
 #include "covlm/test_paths.h"
@@ -19,6 +20,7 @@
 #include "db/drafts_db.h"
 #include "db/review_db.h"
 #include "db/review_files.h"
+#include "db/review_retractions.h"
 #include "db/work_db.h"
 #include "exports/release.h"
 #include "review/audit/audit_report.h"
@@ -371,6 +373,81 @@ TEST(ReviewIntegrity, ImportOfAnExportAtVersionFourKeepsVersionAndHashAndIsIdemp
     EXPECT_NE(out.find("imported 0 decision(s)"), std::string::npos) << out;
     EXPECT_NE(out.find("(2 already present)"), std::string::npos) << out;
     EXPECT_EQ(decisions(w.conn()).size(), source.size());
+  }
+}
+
+// An undo travels with its decision: the export marks a retracted decision, the import takes the
+// retraction back with it (or adds it to the copy that already holds the decision), once.
+TEST(ReviewIntegrity, AnExportedUndoStaysUndoneThroughImport) {
+  const fs::path p = fresh_db("import-undo");
+  const fs::path early = p.parent_path() / "early.db", fresh = p.parent_path() / "fresh.db",
+                 fresh_csv = p.parent_path() / "fresh-csv.db";
+  std::string l2, l3;
+  std::vector<Decision> source;
+  {
+    WorkDb w(p);
+    register_reviewer(w.conn(), "alice");
+    l2 = first_item(w.conn(), "L2");
+    l3 = first_item(w.conn(), "L3");
+    for (const auto& copy : {fresh, fresh_csv}) checkout_copy(w.conn(), copy.string());
+    record_decision(w.conn(), mark(l3, "alice", Verdict::Reject, {"1"}));
+    const Decision wrong = record_decision(w.conn(), mark(l2, "alice", Verdict::Pass));
+    checkout_copy(w.conn(), early.string());  // holds the pass, not yet its undo
+    retract_decision(w.conn(), wrong.uid, "alice");
+    source = decisions(w.conn());
+    ASSERT_EQ(item_status(w.conn(), l2)->status, "pending");
+  }
+  ASSERT_EQ(source.size(), 2u);
+  ASSERT_TRUE(source[0].retracted_at.empty());
+  ASSERT_FALSE(source[1].retracted_at.empty());
+  const fs::path jsonl = p.parent_path() / "d.jsonl", csv = p.parent_path() / "d.csv";
+  int rc = 0;
+  ASSERT_EQ((run("review export-decisions --work " + q(p) + " --out " + q(jsonl), &rc), rc), 0);
+  ASSERT_EQ((run("review export-decisions --format csv --work " + q(p) + " --out " + q(csv), &rc), rc), 0);
+  {
+    std::ifstream in(jsonl);
+    std::string first, second;
+    std::getline(in, first);
+    std::getline(in, second);
+    EXPECT_FALSE(json::parse(first).contains("retracted_at")) << first;
+    EXPECT_EQ(json::parse(second).value("retracted_at", ""), source[1].retracted_at) << second;
+  }
+  for (const auto& [db, file, imported] :
+       {std::tuple{fresh, jsonl, 2}, std::tuple{fresh_csv, csv, 2}, std::tuple{early, jsonl, 0}}) {
+    SCOPED_TRACE(db.string());
+    std::string out = run("review import " + q(file) + " --work " + q(db), &rc);
+    ASSERT_EQ(rc, 0) << out;
+    EXPECT_NE(out.find("imported " + std::to_string(imported) + " decision(s)"), std::string::npos) << out;
+    EXPECT_NE(out.find("1 retracted"), std::string::npos) << out;
+    {
+      WorkDb w(db);
+      const auto got = decisions(w.conn());
+      ASSERT_EQ(got.size(), 2u);
+      EXPECT_EQ(got[1].uid, source[1].uid);
+      EXPECT_EQ(got[1].retracted_at, source[1].retracted_at);
+      EXPECT_TRUE(got[0].retracted_at.empty());
+      EXPECT_EQ(item_status(w.conn(), l2)->status, "pending");  // the undone pass lets nothing in
+      EXPECT_EQ(item_status(w.conn(), l3)->status, "reject");
+    }
+    out = run("review import " + q(file) + " --work " + q(db), &rc);
+    EXPECT_EQ(rc, 0) << out;
+    EXPECT_EQ(out.find("retracted"), std::string::npos) << out;  // once
+    WorkDb w(db);
+    EXPECT_EQ(retractions(w.conn()).size(), 1u);
+  }
+  // The audit never retracts: a row that says so is refused, and nothing is written.
+  {
+    std::ofstream(p.parent_path() / "audit.jsonl")
+        << json{{"item_id", l2}, {"reviewer", "alice"}, {"verdict", "pass"}, {"retracted_at", "2026-12-18T00:00:00Z"}}.dump()
+        << "\n";
+    WorkDb w(fresh);
+    try {
+      import_decision_file(w.conn(), (p.parent_path() / "audit.jsonl").string(), "alice", /*audit=*/true, false);
+      ADD_FAILURE() << "expected a refusal";
+    } catch (const ReviewError& e) {
+      EXPECT_NE(std::string(e.what()).find("audit.jsonl:1: field 'retracted_at'"), std::string::npos) << e.what();
+    }
+    EXPECT_EQ(decisions(w.conn(), "", /*audit=*/true).size(), 0u);
   }
 }
 

@@ -182,6 +182,9 @@ int main(int argc, char** argv) {
       std::printf("%s: %lld requests (%lld failed) in %.2f s: %.1f bundles/s; ideal %.1f/s (%.2f s): %.1f %% of ideal\n",
                   name.c_str(), static_cast<long long>(r.sent), static_cast<long long>(r.failed), s, static_cast<double>(r.sent) / s, ideal_rate,
                   ideal_s, 100.0 * ideal_s / s);
+      // The same without the run's fixed start and its scoring, which weigh on a small release.
+      std::printf("%s: asking alone %.2f s of the run's %.2f s: %.1f %% of ideal\n", name.c_str(), r.asking_seconds,
+                  r.seconds, r.asking_seconds > 0 ? 100.0 * ideal_s / r.asking_seconds : 0.0);
       // Each (file, budget) once: sent as it is or encoded; black frames count one encoding per size.
       std::printf("%s: %zu images shown (file, budget): %zu sent as they are, %zu encodings: %.2f per image\n",
                   name.c_str(), r.source_images, r.images_sent_as_is, r.image_encodings,

@@ -230,8 +230,11 @@ TEST(EvalRun, ResumeAsksOnlyWhatIsNotStoredAndRefusesAnotherModel) {
   EXPECT_EQ(second.stored, 16);
   EXPECT_EQ(second.sent, second.requests - 16);
   EXPECT_EQ(server.requests(), second.requests);
+  EXPECT_GT(second.asking_seconds, 0);
+  EXPECT_LT(second.asking_seconds, second.seconds);
   const auto third = evalrun::run_model_eval(o);
   EXPECT_EQ(third.sent, 0);
+  EXPECT_EQ(third.asking_seconds, 0);  // nothing to ask: no client started
   EXPECT_EQ(third.scores, second.scores);
   o.client.model = "m";
   EXPECT_THROW(evalrun::run_model_eval(o), std::runtime_error);

@@ -260,6 +260,7 @@ class Runner {
     todo_ = std::move(todo);
     const size_t target = static_cast<size_t>(std::max(2 * client_->config().max_in_flight, 4));
     const int n_workers = resolve_threads(o_.encode_threads);
+    const auto asking_from = Clock::now();
     std::vector<std::thread> workers;
     for (int w = 0; w < n_workers; ++w) workers.emplace_back([this, target] { work(target); });
     auto last_release = Clock::now();
@@ -276,6 +277,7 @@ class Runner {
       progress_.add(0);
     }
     for (auto& t : workers) t.join();
+    rep_.asking_seconds = std::chrono::duration<double>(Clock::now() - asking_from).count();
     take_errors();
     rep_.not_started += static_cast<int64_t>(todo_.size() - std::min(todo_.size(), next_.load()));
     rep_.gave_up = client_->gave_up();

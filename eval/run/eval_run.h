@@ -57,6 +57,9 @@ struct RunReport {
   size_t images_sent_as_is = 0;  // files already fit to send: their own bytes (the CDQA views)
   size_t source_images = 0;      // distinct (source file, budget) pairs the sent requests show
   double seconds = 0;
+  // From the first request handed to the client to the last answer stored: the run less its
+  // fixed start (reading the release, hashing its files, opening the run) and its scoring.
+  double asking_seconds = 0;
   std::vector<std::string> served_models;  // what the server said answered
   nlohmann::json scores;     // the evaluator's JSON report
   std::string markdown;      // the evaluator's Markdown report

@@ -145,7 +145,7 @@ void write_run_json(const RunRecord& r, const RunReport& rep) {
   json counts = {{"requests", rep.requests},      {"stored_before", rep.stored},     {"sent", rep.sent},
                  {"failed", rep.failed},          {"not_started", rep.not_started},  {"image_encodings", rep.image_encodings},
                  {"images_sent_as_is", rep.images_sent_as_is},
-                 {"source_images", rep.source_images}, {"seconds", rep.seconds}};
+                 {"source_images", rep.source_images}, {"seconds", rep.seconds}, {"asking_seconds", rep.asking_seconds}};
   const json j = {
       {"format", kRunFormat},
       {"task", task_name(r.task)},

@@ -84,7 +84,7 @@ int Mark(int argc, char** argv) {
 
 int Import(int argc, char** argv) {
   CLI::App app{"Import decisions from JSONL (one object per line) or CSV with a header row: item_id, verdict and "
-               "optionally reviewer, categories, note, decided_at, version, content_sha256, override_checks, uid "
+               "optionally reviewer, categories, note, decided_at, version, content_sha256, override_checks, uid, retracted_at "
                "(docs/review.md). All or nothing; a decision already stored (by uid) is skipped.",
                "covlm review import"};
   std::string work, file, reviewer;

@@ -56,10 +56,4 @@ std::vector<Retraction> retractions(Connection& c, const std::string& item_id) {
   return out;
 }
 
-std::set<std::string> retracted_uids(Connection& c, const std::string& item_id) {
-  std::set<std::string> out;
-  for (auto& r : retractions(c, item_id)) out.insert(std::move(r.decision_uid));
-  return out;
-}
-
 }  // namespace covlm::db

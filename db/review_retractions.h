@@ -3,8 +3,6 @@
 // so the reviewer's previous decision on the version (or none) counts again. Schema v7.
 #pragma once
 
-#include <optional>
-#include <set>
 #include <string>
 #include <vector>
 
@@ -30,6 +28,5 @@ Retraction retract_decision(Connection& c, const std::string& uid, const std::st
 bool append_retraction(Connection& c, const Retraction& r);
 // The retractions of an item's decisions ("" = every item), oldest first.
 std::vector<Retraction> retractions(Connection& c, const std::string& item_id = "");
-std::set<std::string> retracted_uids(Connection& c, const std::string& item_id = "");
 
 }  // namespace covlm::db

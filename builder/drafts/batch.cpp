@@ -10,7 +10,6 @@
 #include <stdexcept>
 
 #include <nlohmann/json.hpp>
-#include <openssl/evp.h>
 
 #include "builder/drafts/batch_hooks.h"
 #include "builder/layers/layer.h"
@@ -87,31 +86,6 @@ std::string db_meta(const fs::path& work_db, const char* key) {
   return db.meta(key).value_or("");
 }
 
-// SHA-256 of a shard as it is written: reading 100 MB back per shard would double the I/O.
-class StreamHash {
- public:
-  StreamHash() : ctx_(EVP_MD_CTX_new()) {
-    if (ctx_ == nullptr || EVP_DigestInit_ex(ctx_, EVP_sha256(), nullptr) != 1) throw std::runtime_error("sha256: init failed");
-  }
-  ~StreamHash() { EVP_MD_CTX_free(ctx_); }
-  StreamHash(const StreamHash&) = delete;
-  StreamHash& operator=(const StreamHash&) = delete;
-  void update(std::string_view d) {
-    if (EVP_DigestUpdate(ctx_, d.data(), d.size()) != 1) throw std::runtime_error("sha256: update failed");
-  }
-  std::string hex() {
-    unsigned char md[EVP_MAX_MD_SIZE];
-    unsigned int n = 0;
-    if (EVP_DigestFinal_ex(ctx_, md, &n) != 1) throw std::runtime_error("sha256: final failed");
-    static constexpr char kHex[] = "0123456789abcdef";
-    std::string out;
-    for (unsigned int i = 0; i < n; ++i) out += {kHex[md[i] >> 4], kHex[md[i] & 0xF]};
-    return out;
-  }
-
- private:
-  EVP_MD_CTX* ctx_;
-};
 
 // ---- export ----------------------------------------------------------------------------------
 
@@ -189,7 +163,7 @@ class ShardWriter : public BatchHooks {
     std::snprintf(name, sizeof name, "requests-%05zu.jsonl", shards_.size() + 1);
     cur_ = BatchShard{name, 0, 0, ""};
     part_ = dir_ / (cur_.file + ".part");
-    hash_ = std::make_unique<StreamHash>();
+    hash_ = std::make_unique<Sha256Stream>();
     out_.open(part_, std::ios::binary | std::ios::trunc);
     if (!out_) throw std::runtime_error(part_.string() + ": cannot create");
   }
@@ -197,7 +171,8 @@ class ShardWriter : public BatchHooks {
   fs::path dir_;
   int64_t shard_size_;
   std::ofstream out_;
-  std::unique_ptr<StreamHash> hash_;  // of the shard as written
+  // Of the shard as it is written: reading 100 MB back per shard would double the I/O.
+  std::unique_ptr<Sha256Stream> hash_;
   fs::path part_;
   BatchShard cur_;
   std::vector<BatchShard> shards_;

@@ -54,15 +54,20 @@ ImageCache::Image ImageCache::get_bytes(std::string_view bytes, int64_t pixel_bu
                        [&] { return encode_image_bytes(bytes, pixel_budget); });
 }
 
+namespace {
+std::pair<std::string, int64_t> blank_key(int width, int height) {  // an ImageCache key
+  return {"blank:" + std::to_string(width) + "x" + std::to_string(height), 0};
+}
+}  // namespace
+
 ImageCache::Image ImageCache::get_blank(int width, int height) {
-  return get_or_encode({"blank:" + std::to_string(width) + "x" + std::to_string(height), 0},
+  return get_or_encode(blank_key(width, height),
                        [&] { return encode_blank_image(width, height); });
 }
 
 void ImageCache::add_known(const EncodedImage& record) {
-  const Key key = record.source_kind == "blank"
-                      ? Key{"blank:" + std::to_string(record.width) + "x" + std::to_string(record.height), 0}
-                      : Key{record.source_sha256, record.pixel_budget};
+  const Key key = record.source_kind == "blank" ? blank_key(record.width, record.height)
+                                                : Key{record.source_sha256, record.pixel_budget};
   std::lock_guard<std::mutex> lock(mutex_);
   known_[key] = std::make_shared<const EncodedImage>(record);
 }

@@ -1,10 +1,7 @@
 #include "review/sheet/sheet_history.h"
 
-#include <map>
-
 #include "db/drafts_db.h"
 #include "db/review_db.h"
-#include "db/review_retractions.h"
 
 namespace covlm::review {
 
@@ -25,8 +22,6 @@ std::vector<SheetHistoryEntry> item_history(db::Connection& c, const std::string
     if (!v->note.empty()) s += ": \"" + v->note + "\"";
     out.push_back({s, false});
   }
-  std::map<std::string, db::Retraction> retracted;
-  for (auto& r : db::retractions(c, item_id)) retracted.emplace(r.decision_uid, r);
   for (const auto& d : db::decisions(c, item_id, false)) {
     std::string s = d.decided_at + "  " + d.reviewer + ": " + d.verdict + " v" + std::to_string(d.version_no);
     if (!d.categories.empty()) {
@@ -37,9 +32,8 @@ std::vector<SheetHistoryEntry> item_history(db::Connection& c, const std::string
     if (!d.override_checks.empty()) s += " overriding checks: \"" + d.override_checks + "\"";
     if (!d.note.empty()) s += " \"" + d.note + "\"";
     s += " (" + d.source + ")";
-    auto r = retracted.find(d.uid);
-    if (r != retracted.end()) s += "  - retracted " + r->second.retracted_at;
-    out.push_back({s, r != retracted.end()});
+    if (!d.retracted_at.empty()) s += "  - retracted " + d.retracted_at;
+    out.push_back({s, !d.retracted_at.empty()});
   }
   return out;
 }

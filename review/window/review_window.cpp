@@ -114,9 +114,8 @@ ReviewController::ReviewController(db::WorkDb& db, fs::path spd_root, const Revi
       queue_.push_back({it->second, false, {}});
     }
   }
-  const std::set<std::string> retracted = db::retracted_uids(c);
   for (const auto& d : db::decisions(c, "", audit_))
-    if (d.reviewer == reviewer_ && !retracted.count(d.uid)) decided_[d.item_id].insert(d.version_no);
+    if (d.reviewer == reviewer_ && d.retracted_at.empty()) decided_[d.item_id].insert(d.version_no);
   for (const auto& e : queue_) all_items_.push_back(e.status);
   if (queue_.empty()) set_message("no items to review with this filter", false);
 }
@@ -517,10 +516,9 @@ bool ReviewController::undo() {
   made_.pop_back();
   (m.verdict == "pass" ? passes_ : rejects_) -= 1;
   // Still judged if an earlier decision of this reviewer on that version stands.
-  const std::set<std::string> retracted = db::retracted_uids(db_.conn(), m.item_id);
   std::set<int> versions;
   for (const auto& d : db::decisions(db_.conn(), m.item_id, false))
-    if (d.reviewer == reviewer_ && !retracted.count(d.uid)) versions.insert(d.version_no);
+    if (d.reviewer == reviewer_ && d.retracted_at.empty()) versions.insert(d.version_no);
   decided_[m.item_id] = versions;
   set_message("undid your " + m.verdict + " of " + m.item_id + " (version " + std::to_string(m.version) +
                   "): a retraction is recorded, the history shows both",
@@ -587,7 +585,7 @@ bool ReviewController::commit_filter() {
       return false;
     }
   }
-  if (!f.layer.empty() && f.layer != "L2" && f.layer != "L3" && f.layer != "L4") {
+  if (!f.layer.empty() && !is_drafted_layer(f.layer)) {
     set_message("filter layer=" + f.layer + ": expected L2, L3 or L4", true);
     return false;
   }

@@ -148,10 +148,13 @@ gtest_discover_tests(covlm_tests DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 600)
 add_test(NAME ModuleDependencies COMMAND ${CMAKE_COMMAND} -DSOURCE_DIR=${CMAKE_SOURCE_DIR}
     -DGRAPH=${CMAKE_BINARY_DIR}/module_graph.cmake -P ${CMAKE_SOURCE_DIR}/tests/check_module_deps.cmake)
 
+# `benches` builds them all (scripts/build.sh benches); the test suite does not need them.
 file(GLOB COVLM_BENCH_SOURCES CONFIGURE_DEPENDS bench/*.cpp)
+add_custom_target(benches)
 foreach(src ${COVLM_BENCH_SOURCES})
   get_filename_component(name ${src} NAME_WE)
   add_executable(${name} ${src})
+  add_dependencies(benches ${name})
   target_compile_options(${name} PRIVATE ${COVLM_WARNINGS})
   # bench_vlm runs a loopback server, as the client tests do.
   target_link_libraries(${name} PRIVATE covlm_build covlm_drafts covlm_synth covlm_exports covlm_eval covlm_eval_run

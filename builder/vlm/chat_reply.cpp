@@ -20,7 +20,14 @@ int64_t int_or_minus_one(const json& obj, const char* key) {
 std::string parse_chat_reply(std::string_view body, ChatReply& out) {
   out = ChatReply{};
   const json doc = json::parse(body, nullptr, /*allow_exceptions=*/false);
-  if (doc.is_discarded()) return "response body is not valid JSON";
+  if (doc.is_discarded()) {
+    // A server that streams by default (or was told to) answers with server-sent events.
+    const size_t first = body.find_first_not_of(" \t\r\n");
+    if (first != std::string_view::npos && body.substr(first, 5) == "data:")
+      return "the server streamed its reply as server-sent events (\"data: ...\" lines); covlm reads one JSON "
+             "reply per request: turn streaming off on the server (covlm never asks for a stream)";
+    return "response body is not valid JSON";
+  }
   if (!doc.is_object()) return "response body is not a JSON object";
   const auto choices = doc.find("choices");
   if (choices == doc.end() || !choices->is_array() || choices->empty())

@@ -51,7 +51,8 @@ struct Attempt {
   ChatReply reply;
   bool retryable = false;
   double retry_after_s = -1;  // the server's Retry-After, already capped; -1 when none
-  enum class Verdict { Healthy, Failing, None } endpoint = Verdict::None;
+  // Refused: the server rejected our credentials; the endpoint is not asked again.
+  enum class Verdict { Healthy, Failing, Refused, None } endpoint = Verdict::None;
 };
 
 ClientConfig validated(ClientConfig c) {
@@ -68,12 +69,10 @@ ClientConfig validated(ClientConfig c) {
   if (!std::isfinite(c.temperature) || c.temperature < 0) fail("temperature must be >= 0");
   if (!(c.cooldown_cap_s >= 0)) fail("cooldown_cap_s must be >= 0");
   if (!(c.give_up_after_s >= 0)) fail("give_up_after_s must be >= 0 (0: never)");
+  if (!(c.stall_after_s >= 0)) fail("stall_after_s must be >= 0 (0: no watchdog)");
   if (!c.extra_body.empty()) {
-    const json extra = json::parse(c.extra_body, nullptr, false);
-    if (!extra.is_object()) fail("extra body must be a JSON object, e.g. {\"repetition_penalty\": 1.05}");
-    for (const char* k : {"model", "messages"})
-      if (extra.contains(k)) fail(std::string("extra body must not set \"") + k + "\" (covlm sets it)");
-    c.extra_body = extra.dump();
+    if (const std::string why = extra_body_problem(c.extra_body); !why.empty()) fail("extra body: " + why);
+    c.extra_body = json::parse(c.extra_body).dump();
   }
   if (c.user_agent.empty()) c.user_agent = std::string("covlm/") + kToolkitVersion;
   return c;
@@ -97,6 +96,13 @@ std::string format_seconds(double s) {
   return buf;
 }
 
+// 20 -> "20", 0.25 -> "0.25": a bound as the user wrote it.
+std::string format_number(double s) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%g", s);
+  return buf;
+}
+
 void init_curl_once() {
   static std::once_flag once;
   std::call_once(once, [] {
@@ -105,6 +111,22 @@ void init_curl_once() {
   });
 }
 }  // namespace
+
+std::string extra_body_problem(const std::string& extra_body) {
+  const json extra = json::parse(extra_body, nullptr, false);
+  if (!extra.is_object()) return "expected a JSON object, e.g. {\"repetition_penalty\": 1.05}";
+  for (const char* k : {"model", "messages"})
+    if (extra.contains(k)) return std::string("must not set \"") + k + "\" (covlm sets it)";
+  const auto set = [&](const char* k) { return extra.contains(k) && !extra[k].is_null(); };
+  if (set("stream") && extra["stream"] != false)
+    return "\"stream\": covlm reads one JSON reply per request, not a stream of server-sent events (leave it out)";
+  if (set("stream_options")) return "\"stream_options\": covlm never asks for a stream (leave it out)";
+  if (set("n") && extra["n"] != 1) return "\"n\": covlm reads only the first choice of a reply (leave it out or set 1)";
+  for (const char* k : {"tools", "tool_choice", "functions", "function_call"})
+    if (set(k))
+      return std::string("\"") + k + "\": covlm reads the reply's message content, not tool calls (leave it out)";
+  return "";
+}
 
 Sampling sampling_for(const ClientConfig& config, const Request& request) {
   Sampling s;
@@ -289,9 +311,20 @@ struct VlmClient::Impl {
     }
   }
 
-  Attempt judge(const Transfer& t, CURLcode code, Job& job) {
+  Attempt judge(const Transfer& t, CURLcode code, Job& job, bool stalled) {
     Attempt a;
     const std::string& where = pool.endpoints()[static_cast<size_t>(t.endpoint)].display;
+    if (stalled) {
+      a.status = ResultStatus::TransportError;
+      a.error = "no answer for " + format_number(config.stall_after_s) + " s from " + where + " (" +
+                (t.bytes_down > 0 ? "it stalled after " + std::to_string(t.bytes_down) + " bytes of its reply"
+                 : t.got_headers  ? "it stalled after the reply's headers"
+                                  : "it took the request and sent nothing back") +
+                "; --stall-after sets this bound)";
+      a.retryable = true;
+      a.endpoint = Attempt::Verdict::Failing;
+      return a;
+    }
     if (code != CURLE_OK) {
       a.status = ResultStatus::TransportError;
       a.error = "no HTTP answer from " + where + ": " + describe_curl_failure(code, t.error.data());
@@ -324,6 +357,19 @@ struct VlmClient::Impl {
               parse_error_message(t.response);
     a.retryable = is_retryable_http_status(a.http_code);
     a.endpoint = a.retryable ? Attempt::Verdict::Failing : Attempt::Verdict::Healthy;
+    if (a.http_code == 401 || a.http_code == 403) {
+      // Every request to it would be refused the same way: the endpoint is stopped at once.
+      a.endpoint = Attempt::Verdict::Refused;
+      a.error += config.api_key_env.empty()
+                     ? " (no API key was sent: name the variable that holds it with --api-key-env; this server is "
+                       "not asked again)"
+                     : " (the key in $" + config.api_key_env +
+                           " was refused: check it, or name another variable with --api-key-env; this server is "
+                           "not asked again)";
+    } else if (a.http_code == 413) {
+      a.error += " (the request body was " + std::to_string(job.body.size()) +
+                 " bytes, mostly its images: a smaller --image-budget shrinks them)";
+    }
     if (a.retryable) {
       const double server_wait = retry_after_s_of(t.easy);
       if (server_wait >= 0) a.retry_after_s = std::min(server_wait, config.retry_after_cap_s);
@@ -331,15 +377,19 @@ struct VlmClient::Impl {
     return a;
   }
 
-  void finish_attempt(std::unique_ptr<Transfer> t, CURLcode code, std::vector<Result>& done) {
+  void finish_attempt(std::unique_ptr<Transfer> t, CURLcode code, std::vector<Result>& done, bool stalled = false) {
     const Clock::time_point now = Clock::now();
     Job& job = *jobs.at(t->ticket);
     const int e = t->endpoint;
-    Attempt a = judge(*t, code, job);
+    Attempt a = judge(*t, code, job, stalled);
     --in_flight;
     switch (a.endpoint) {
       case Attempt::Verdict::Healthy:
         pool.succeeded(e);
+        break;
+      case Attempt::Verdict::Refused:
+        if (!pool.endpoints()[static_cast<size_t>(e)].stopped) log("vlm: stopping " + pool.endpoints()[static_cast<size_t>(e)].display + ": " + a.error);
+        pool.stop(e, a.error);
         break;
       case Attempt::Verdict::None:
         pool.finished_without_verdict(e);
@@ -428,12 +478,40 @@ struct VlmClient::Impl {
     }
   }
 
+  // The watchdog: an attempt with no byte either way for stall_after_s fails like a timeout.
+  std::optional<Clock::time_point> next_stall(const Transfer& t) const {
+    if (config.stall_after_s <= 0) return std::nullopt;
+    return after(t.last_byte, config.stall_after_s);
+  }
+
+  void abort_stalled(std::vector<Result>& done) {
+    if (config.stall_after_s <= 0 || transfers.empty()) return;
+    const Clock::time_point now = Clock::now();
+    std::vector<CURL*> stalled;
+    for (const auto& [easy, t] : transfers)
+      if (now >= *next_stall(*t)) stalled.push_back(easy);
+    for (CURL* easy : stalled) {
+      auto node = transfers.extract(easy);
+      curl_multi_remove_handle(multi, easy);
+      finish_attempt(std::move(node.mapped()), CURLE_OPERATION_TIMEDOUT, done, /*stalled=*/true);
+    }
+  }
+
   // Every request not answered yet is delivered as GaveUp: in flight (aborted), in backoff,
   // waiting for an endpoint, never sent.
   void give_up(Clock::time_point now, std::vector<Result>& done) {
     if (gave_up.empty()) {
-      gave_up = "every server has failed for " + format_seconds(config.give_up_after_s) +
-                " s; last errors: " + pool.last_errors();
+      if (pool.all_stopped()) {
+        gave_up = "every server refused the request's credentials: " + pool.last_errors();
+      } else {
+        // The time it really was: an attempt that hangs past the bound (no watchdog) ends late.
+        const auto since = pool.all_failing_until(0);
+        char b[96];
+        std::snprintf(b, sizeof b, "every server has failed for %.1f s (give-up bound %s s)",
+                      since ? seconds_between(*since, now) : config.give_up_after_s,
+                      format_number(config.give_up_after_s).c_str());
+        gave_up = std::string(b) + "; last errors: " + pool.last_errors();
+      }
       log("vlm: giving up: " + gave_up);
     }
     for (auto& [easy, transfer] : transfers) curl_multi_remove_handle(multi, easy);
@@ -454,7 +532,9 @@ struct VlmClient::Impl {
   }
 
   bool should_give_up(Clock::time_point now) const {
-    if (config.give_up_after_s <= 0 || !gave_up.empty()) return false;
+    if (!gave_up.empty()) return false;
+    if (pool.all_stopped()) return true;
+    if (config.give_up_after_s <= 0) return false;
     const auto until = pool.all_failing_until(config.give_up_after_s);
     return until && now >= *until;
   }
@@ -468,6 +548,7 @@ struct VlmClient::Impl {
     int running = 0;
     curl_multi_perform(multi, &running);
     collect(done);
+    abort_stalled(done);
     const Clock::time_point now = Clock::now();
     if (should_give_up(now)) {
       give_up(now, done);
@@ -492,6 +573,8 @@ struct VlmClient::Impl {
       if (auto end = pool.next_cooldown_end(now)) wait = std::min(wait, *end - now);
     if (config.give_up_after_s > 0)
       if (auto until = pool.all_failing_until(config.give_up_after_s)) wait = std::min(wait, *until - now);
+    for (const auto& [easy, t] : transfers)
+      if (auto stall = next_stall(*t)) wait = std::min(wait, *stall - now);
     const auto ms = std::chrono::ceil<std::chrono::milliseconds>(wait).count();
     return static_cast<int>(std::max<int64_t>(0, ms));
   }

@@ -25,6 +25,11 @@ struct ClientConfig {
   int max_in_flight_per_endpoint = 0;  // 0: only the total cap applies
   double connect_timeout_s = 10;
   double total_timeout_s = 600;      // one attempt, connect to last byte
+  // An attempt that has sent and received no byte for this long has stalled: it is aborted and
+  // counts as a failure of its endpoint, so give_up_after_s bounds a server that accepts and
+  // then hangs as it bounds a dead one. A reply is not streamed, so this must exceed the
+  // longest time the model takes to write a whole answer. 0: no watchdog.
+  double stall_after_s = 60;
   int max_retries = 5;               // retries after the first attempt, for any retryable failure
   int max_bad_response_retries = 2;  // of those, how many may follow an unusable 200
   double backoff_base_s = 1.0;
@@ -41,7 +46,8 @@ struct ClientConfig {
   int64_t seed = 0;
   double temperature = 0.0;
   // A JSON object merged into every request body (server-specific fields); refused when it
-  // sets "model" or "messages". "" for none.
+  // sets "model" or "messages", or a field the client cannot honour (extra_body_problem).
+  // "" for none.
   std::string extra_body;
   std::string user_agent;  // "" : covlm/<toolkit version>
   bool use_proxy_from_env = false;  // false: http_proxy & co. are ignored; the URL is the peer
@@ -55,6 +61,11 @@ struct EndpointStats {
   int64_t failures = 0;  // retryable failures
   int in_flight = 0;
 };
+
+// Why `extra_body` cannot be sent ("" when it can): not a JSON object, or it sets a field covlm
+// sets itself (model, messages) or one whose reply covlm cannot read (a stream, several
+// choices, tool calls).
+std::string extra_body_problem(const std::string& extra_body);
 
 // The sampling a request is sent with: the configuration's, after the request's overrides.
 Sampling sampling_for(const ClientConfig& config, const Request& request);

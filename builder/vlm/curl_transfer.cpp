@@ -9,6 +9,24 @@ size_t append_to_string(char* data, size_t size, size_t count, void* target) {
   return size * count;
 }
 
+// Called by libcurl during the transfer: a change in either count is a byte on the wire.
+int note_progress(void* target, curl_off_t, curl_off_t down, curl_off_t, curl_off_t up) {
+  auto* t = static_cast<Transfer*>(target);
+  if (down != t->bytes_down || up != t->bytes_up) {
+    t->bytes_down = down;
+    t->bytes_up = up;
+    t->last_byte = Clock::now();
+  }
+  return 0;
+}
+
+size_t note_header(char*, size_t size, size_t count, void* target) {
+  auto* t = static_cast<Transfer*>(target);
+  t->last_byte = Clock::now();
+  t->got_headers = true;
+  return size * count;
+}
+
 void check(CURLcode code, const char* what) {
   if (code != CURLE_OK)
     throw std::runtime_error(std::string("vlm client: curl_easy_setopt(") + what +
@@ -37,6 +55,12 @@ void prepare_transfer(Transfer& t, const std::string& url, const std::string& bo
   check(curl_easy_setopt(h, CURLOPT_WRITEDATA, &t.response), "WRITEDATA");
   check(curl_easy_setopt(h, CURLOPT_ERRORBUFFER, t.error.data()), "ERRORBUFFER");
   check(curl_easy_setopt(h, CURLOPT_PRIVATE, &t), "PRIVATE");
+  t.last_byte = t.start;
+  check(curl_easy_setopt(h, CURLOPT_XFERINFOFUNCTION, &note_progress), "XFERINFOFUNCTION");
+  check(curl_easy_setopt(h, CURLOPT_XFERINFODATA, &t), "XFERINFODATA");
+  check(curl_easy_setopt(h, CURLOPT_NOPROGRESS, 0L), "NOPROGRESS");
+  check(curl_easy_setopt(h, CURLOPT_HEADERFUNCTION, &note_header), "HEADERFUNCTION");
+  check(curl_easy_setopt(h, CURLOPT_HEADERDATA, &t), "HEADERDATA");
   check(curl_easy_setopt(h, CURLOPT_CONNECTTIMEOUT_MS, options.connect_timeout_ms),
         "CONNECTTIMEOUT_MS");
   check(curl_easy_setopt(h, CURLOPT_TIMEOUT_MS, options.total_timeout_ms), "TIMEOUT_MS");

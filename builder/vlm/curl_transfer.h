@@ -26,6 +26,10 @@ struct Transfer {
   std::string response;
   std::array<char, CURL_ERROR_SIZE> error{};
   Clock::time_point start{};
+  // The stall watchdog's clock: the attempt's start, then every byte sent or received.
+  Clock::time_point last_byte{};
+  curl_off_t bytes_down = 0, bytes_up = 0;
+  bool got_headers = false;
 
   Transfer() = default;
   Transfer(const Transfer&) = delete;

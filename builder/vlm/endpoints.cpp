@@ -43,7 +43,7 @@ EndpointPool::EndpointPool(const std::vector<std::string>& base_urls, int max_in
 }
 
 int EndpointPool::capacity(const Endpoint& e, Clock::time_point now) const {
-  if (now < e.cooldown_until) return 0;
+  if (e.stopped || now < e.cooldown_until) return 0;
   // On probation one request tests the endpoint before it gets its full share again.
   const int cap = e.consecutive_failures > 0 ? 1 : max_in_flight_each_;
   return cap - e.in_flight;
@@ -54,7 +54,7 @@ int EndpointPool::pick(const std::vector<uint16_t>& failures_here, Clock::time_p
   // Among endpoints not cooling down, the fewest failures of this request...
   int fewest = std::numeric_limits<int>::max();
   for (size_t i = 0; i < endpoints_.size(); ++i)
-    if (now >= endpoints_[i].cooldown_until) fewest = std::min(fewest, fails(i));
+    if (!endpoints_[i].stopped && now >= endpoints_[i].cooldown_until) fewest = std::min(fewest, fails(i));
   // ...then the fewest in flight, then list order.
   int best = -1;
   for (size_t i = 0; i < endpoints_.size(); ++i) {
@@ -103,6 +103,7 @@ void EndpointPool::failed(int i, Clock::time_point now, double cooldown_s, std::
 std::optional<Clock::time_point> EndpointPool::all_failing_until(double seconds) const {
   Clock::time_point latest{};
   for (const auto& e : endpoints_) {
+    if (e.stopped) continue;  // failing for good
     if (e.consecutive_failures == 0) return std::nullopt;
     latest = std::max(latest, e.healthy_at);
   }
@@ -112,8 +113,19 @@ std::optional<Clock::time_point> EndpointPool::all_failing_until(double seconds)
 std::string EndpointPool::last_errors() const {
   std::string s;
   for (const auto& e : endpoints_)
-    s += (s.empty() ? "" : "; ") + e.display + ": " + (e.last_error.empty() ? std::string("no error") : e.last_error);
+    s += (s.empty() ? "" : "; ") + (e.last_error.empty() ? e.display + ": no error" : e.last_error);
   return s;
+}
+
+void EndpointPool::stop(int i, std::string error) {
+  Endpoint& e = endpoints_[static_cast<size_t>(i)];
+  --e.in_flight;
+  e.stopped = true;
+  e.last_error = std::move(error);
+}
+
+bool EndpointPool::all_stopped() const {
+  return std::all_of(endpoints_.begin(), endpoints_.end(), [](const Endpoint& e) { return e.stopped; });
 }
 
 void EndpointPool::finished_without_verdict(int i) {

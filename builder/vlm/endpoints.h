@@ -30,6 +30,7 @@ struct Endpoint {
   int64_t failures = 0;  // retryable failures here
   Clock::time_point healthy_at{};  // its last success; its first attempt before any
   std::string last_error;          // of its latest retryable failure
+  bool stopped = false;            // refused our credentials (401/403): never asked again
 };
 
 // "{base}/v1/chat/completions"; a base already ending in /v1 gets "/chat/completions".
@@ -51,11 +52,16 @@ class EndpointPool {
   void succeeded(int i);  // the server answered (even with a non-retryable error)
   void failed(int i, Clock::time_point now, double cooldown_s, std::string error = {});  // a retryable failure
   void finished_without_verdict(int i);  // e.g. an unusable 200: neither healthy nor failing
+  // The server refused the request's credentials (401/403): no attempt goes there again, and it
+  // counts as failing for good. `error` is why.
+  void stop(int i, std::string error);
+  bool all_stopped() const;
 
   // When every endpoint is failing (its latest verdict a retryable failure), the moment all of
   // them will have been failing for `seconds` since their last success; nullopt otherwise.
   std::optional<Clock::time_point> all_failing_until(double seconds) const;
-  // "http://a:8000: HTTP 503 ...; http://b:8000: connection refused": each endpoint's last error.
+  // "HTTP 503 from http://a:8000: ...; no HTTP answer from http://b:8000: ...": each endpoint's
+  // last error (which names its endpoint), or the endpoint and "no error".
   std::string last_errors() const;
 
   const std::vector<Endpoint>& endpoints() const { return endpoints_; }

@@ -351,6 +351,8 @@ void add_totals(DraftReport& to, const DraftReport& r) {
   to.image_encodings += r.image_encodings;
   to.batch_pending = r.batch_pending;  // of the last pass: what the next export will ask
   to.blocked = r.blocked;
+  to.waiting_for_failed_l2 = r.waiting_for_failed_l2;
+  to.summary = r.summary;  // of the last pass
   to.seconds += r.seconds;
 }
 
@@ -454,7 +456,8 @@ BatchExportReport export_batch(const BatchExportOptions& o) {
       {"prompts_sha256", prompts_sha256},
       {"counts",
        {{"requests", rep.requests}, {"L2", rep.l2}, {"L3", rep.l3}, {"L4", rep.l4},
-        {"waiting_for_l2", rep.drafts.blocked}, {"drafted_from_cache", rep.drafts.drafted}}},
+        {"waiting_for_l2", rep.drafts.blocked}, {"waiting_for_failed_l2", rep.drafts.waiting_for_failed_l2},
+        {"drafted_from_cache", rep.drafts.drafted}}},
       {"shards", shards}};
   writer.write_manifest(manifest, stage / "manifest.json");
   if (fs::exists(o.out_dir)) fs::remove(o.out_dir);  // empty (checked above)

@@ -233,7 +233,7 @@ class Drafter {
     if (o_.limit > 0) total = std::min(total, o_.limit);
     progress_.set_total(total);
     if (todo.empty()) {
-      progress_.finish();
+      finish();
       return;
     }
     if (online_) start_client();
@@ -272,17 +272,25 @@ class Drafter {
       for (vlm::Result& r : client_->poll(100)) on_result(std::move(r));
       if (frames_.size() > 64) retire_frames();
       progress_.set_status(server_status());
-      progress_.add(0);  // a line every interval, also while waiting for a server
+      progress_.tick();  // a line every interval, also while waiting for a server
     }
     if (gave_up()) {
       report_.gave_up = client_->gave_up();
-      for (size_t i = next; i < todo.size(); ++i) report_.not_started += static_cast<int64_t>(todo[i].second.size());
+      int64_t left = 0;
+      for (size_t i = next; i < todo.size(); ++i) left += static_cast<int64_t>(todo[i].second.size());
+      report_.not_started += left;
+      progress_.not_started(left);
       progress_.note("drafts: stopped: " + report_.gave_up + "; what arrived is stored, a rerun asks for the rest");
     }
-    progress_.finish();
+    finish();
   }
 
  private:
+  void finish() {
+    report_.summary = progress_.summary();
+    progress_.finish();
+  }
+
   bool limit_reached() const { return o_.limit > 0 && started_ >= o_.limit; }
   size_t in_flight() const { return client_ ? client_->pending() : 0; }
   // The HTTP drafter's configuration: the client's online, the options' in batch mode.
@@ -313,26 +321,30 @@ class Drafter {
     auto fw = std::make_unique<FrameWork>();
     fw->ctx = load_frame_context(db_, f);
     fw->images = std::move(images);
-    if (auto v = db::current_version(db_.conn(), db::item_id_for(f.sample_id, "L2"))) fw->l2 = json::parse(v->content_json);
+    // L3 and L4 prompts quote the L2 description: only one that passed its checks (or that a
+    // reviewer corrected) is worth building on.
+    bool l2_failed = false;
+    if (auto v = db::current_version(db_.conn(), db::item_id_for(f.sample_id, "L2"))) {
+      if (v->draft_status == "passed" || v->origin == "corrected") fw->l2 = json::parse(v->content_json);
+      else l2_failed = true;
+    }
     FrameWork* w = fw.get();
     frames_.push_back(std::move(fw));
     if (!w->images.error.empty()) {
       progress_.note("drafts: " + f.sample_id + ": " + w->images.error);
       // Nothing is recorded: the items stay undrafted and a rerun (with the image fixed) takes them up.
       report_.no_draft += static_cast<int64_t>(items.size());
-      progress_.add(static_cast<int64_t>(items.size()), static_cast<int64_t>(items.size()));
+      progress_.failed("image", static_cast<int64_t>(items.size()));
       return;
     }
     for (const auto& it : items) {
       if (limit_reached()) break;
       if (it.layer != "L2" && !w->l2) {
-        // Its L2 description comes first (this run drafts it, or a later one must).
-        if (wants(o_, "L2")) w->waiting.push_back(it);
-        else {
-          ++report_.blocked;
-          progress_.add(1, 1);
-        }
-        ++started_;
+        // Its L2 description comes first (this run drafts it, or a later one must). Waiting is
+        // not asking: it does not count against --limit.
+        if (l2_failed) block(kL2Failed, 1);
+        else if (wants(o_, "L2")) w->waiting.push_back(it);
+        else block(kL2NotDrafted, 1);
         continue;
       }
       ++started_;
@@ -340,12 +352,25 @@ class Drafter {
     }
     // In batch mode every answer is handled before this point: items still waiting have an L2
     // that is the next round's (or got an error line), as a failed L2 leaves them online.
-    if (batch_ && !w->waiting.empty()) {
-      const auto n = static_cast<int64_t>(w->waiting.size());
-      report_.blocked += n;
-      progress_.add(n, n);
-      w->waiting.clear();
-    }
+    if (batch_) release_waiting(w, kL2NextRound);
+  }
+
+  // Why an L3/L4 item is not asked in this run.
+  static constexpr const char* kL2Failed = "L2 failed its checks";
+  static constexpr const char* kL2NotAnswered = "L2 not answered";
+  static constexpr const char* kL2NotDrafted = "L2 not drafted";
+  static constexpr const char* kL2NextRound = "L2 in the next batch round";
+
+  void block(const char* reason, int64_t n) {
+    if (n <= 0) return;
+    (reason == kL2Failed ? report_.waiting_for_failed_l2 : report_.blocked) += n;
+    progress_.waiting(reason, n);
+  }
+
+  // The frame's L2 will not be usable in this run: its waiting items wait for a later one.
+  void release_waiting(FrameWork* w, const char* reason) {
+    block(reason, static_cast<int64_t>(w->waiting.size()));
+    w->waiting.clear();
   }
 
   void start_item(FrameWork* w, const db::Item& it) {
@@ -433,6 +458,7 @@ class Drafter {
       return;
     }
     const vlm::Ticket t = client_->submit(std::move(req));
+    progress_.asked();
     in_flight_[t] = std::move(job);
   }
 
@@ -466,13 +492,10 @@ class Drafter {
     }
     batch_->pending(p);
     ++report_.batch_pending;
-    progress_.add(1, 0);
+    progress_.asked();
+    progress_.waiting("request in the batch files");
     --job->fw->outstanding;
-    if (job->item.layer == "L2") {
-      report_.blocked += static_cast<int64_t>(job->fw->waiting.size());
-      progress_.add(static_cast<int64_t>(job->fw->waiting.size()), static_cast<int64_t>(job->fw->waiting.size()));
-      job->fw->waiting.clear();
-    }
+    if (job->item.layer == "L2") release_waiting(job->fw, kL2NextRound);
   }
 
   void on_result(vlm::Result&& r) {
@@ -480,13 +503,16 @@ class Drafter {
     if (it == in_flight_.end()) return;
     std::unique_ptr<Job> job = std::move(it->second);
     in_flight_.erase(it);
+    progress_.request_ended(r.attempts, r.status != vlm::ResultStatus::GaveUp && r.http_code > 0);
     if (r.status == vlm::ResultStatus::GaveUp) {
       // Never answered: nothing to store; the item stays undrafted for a rerun.
-      ++report_.no_draft;
-      done_with(job->fw, 1);
+      ++report_.not_started;
+      --job->fw->outstanding;
+      progress_.not_started();
       if (job->item.layer == "L2") {
-        report_.blocked += static_cast<int64_t>(job->fw->waiting.size());
-        progress_.add(static_cast<int64_t>(job->fw->waiting.size()), static_cast<int64_t>(job->fw->waiting.size()));
+        const auto n = static_cast<int64_t>(job->fw->waiting.size());
+        report_.not_started += n;
+        progress_.not_started(n);
         job->fw->waiting.clear();
       }
       return;
@@ -586,13 +612,9 @@ class Drafter {
     if (!answered) {
       progress_.note("drafts: " + job->item.item_id + ": no draft: " + r.status + (error_.empty() ? "" : ": " + error_));
       ++report_.no_draft;
-      done_with(w, 1);
+      done_with(w, r.http_code > 0 ? "HTTP " + std::to_string(r.http_code) : r.status);
       // L3/L4 waiting for this L2 stay undrafted; a rerun takes them up.
-      if (job->item.layer == "L2") {
-        report_.blocked += static_cast<int64_t>(w->waiting.size());
-        progress_.add(static_cast<int64_t>(w->waiting.size()), static_cast<int64_t>(w->waiting.size()));
-        w->waiting.clear();
-      }
+      if (job->item.layer == "L2") release_waiting(w, kL2NotAnswered);
       return;
     }
     if (!ev.passed()) print_failures(*job, ev);
@@ -608,12 +630,21 @@ class Drafter {
       attempt(std::move(job));
       return;
     }
-    done_with(w, ev.passed() ? 0 : 1);
+    done_with(w, ev.passed() ? "" : "checks");
     if (job->item.layer == "L2") {
+      if (!ev.passed()) {
+        release_waiting(w, kL2Failed);
+        return;
+      }
       w->l2 = kept;
       std::vector<db::Item> waiting;
       waiting.swap(w->waiting);
-      for (const auto& it : waiting) start_item(w, it);
+      // Past --limit the rest wait for a later run, uncounted like every item beyond it.
+      for (const auto& it : waiting)
+        if (!limit_reached()) {
+          ++started_;
+          start_item(w, it);
+        }
     }
   }
 
@@ -631,9 +662,11 @@ class Drafter {
     progress_.note("drafts: " + j.item.item_id + " attempt " + std::to_string(j.attempt) + " failed checks: " + s);
   }
 
-  void done_with(FrameWork* w, int failed) {
+  // The item's outcome: passed ("" reason) or failed for `reason`.
+  void done_with(FrameWork* w, const std::string& failed_reason) {
     --w->outstanding;
-    progress_.add(1, failed);
+    if (failed_reason.empty()) progress_.passed();
+    else progress_.failed(failed_reason);
   }
 
   // Frames whose items are all done release their images (the cache keeps what others hold).
@@ -667,6 +700,11 @@ class Drafter {
 };
 
 }  // namespace
+
+bool too_many_failed(const DraftReport& r, double max_fail_share) {
+  if (r.drafted == 0) return false;
+  return r.passed == 0 || static_cast<double>(r.kept_with_failures) > max_fail_share * static_cast<double>(r.drafted);
+}
 
 DraftReport run_drafts(const DraftOptions& o) {
   const auto t0 = Clock::now();

@@ -34,6 +34,7 @@ struct DraftOptions {
   vlm::ClientConfig client;             // the HTTP drafter's server(s)
   int64_t image_pixel_budget = 1048576;
   int max_attempts = 3;                 // per item, the first included
+  double max_fail_share = 0.5;          // more of this run's drafts failing their checks: exit 5 (cli)
   bool refresh = false;                 // ask again even when the request is cached
   std::vector<Layer> layers{kDraftedLayers.begin(), kDraftedLayers.end()};
   int64_t limit = 0;                    // draft at most this many items in this run (0: all)
@@ -55,17 +56,23 @@ struct DraftReport {
   int64_t passed = 0;            // of those, passing every check
   int64_t kept_with_failures = 0;
   int64_t no_draft = 0;          // the server gave no usable answer (error recorded; a rerun retries)
-  int64_t blocked = 0;           // L3/L4 items whose frame has no L2 description yet
+  int64_t blocked = 0;           // L3/L4 items whose frame has no L2 description yet (a rerun asks them)
+  int64_t waiting_for_failed_l2 = 0;  // L3/L4 items whose frame's L2 failed its checks: not asked
   int64_t requests_sent = 0;     // answered over HTTP in this run
   int64_t cache_hits = 0;        // answers replayed from the request cache
   int64_t reasks = 0;            // attempts after a failed check
   int64_t truncated_accepted = 0;  // finish_reason "length" with complete, schema-valid JSON: kept
-  int64_t not_started = 0;       // items this run did not get to (it gave up)
+  int64_t not_started = 0;       // items this run did not get to (it gave up), or whose request it gave up
   int64_t batch_pending = 0;     // batch mode: requests without an answer in the batch output (the next round)
   std::string gave_up;           // why the run stopped early ("" when it did not): each server's last error
   size_t image_encodings = 0;
   double seconds = 0;
+  std::string summary;           // the progress model's counts in words (builder/util/progress.h)
 };
+
+// Whether a run's drafts fail their checks too often to go on from: every draft written failed,
+// or more than `max_fail_share` of them.
+bool too_many_failed(const DraftReport& report, double max_fail_share);
 
 DraftReport run_drafts(const DraftOptions& options);
 

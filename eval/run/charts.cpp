@@ -95,9 +95,40 @@ Frame axes(const ChartText& t, double max_value, std::optional<double> y_max) {
   return f;
 }
 
+// `s` in lines no wider than max_w: broken at spaces, a word wider than a line broken inside.
+// Nothing is dropped: legends name runs, and a cut name made different runs look the same.
+std::vector<std::string> wrap(const std::string& s, double scale, int max_w) {
+  std::vector<std::string> lines;
+  std::string cur;
+  auto fits = [&](const std::string& t) { return text_width(t, scale) <= max_w; };
+  size_t i = 0;
+  while (i < s.size()) {
+    size_t j = s.find(' ', i);
+    if (j == std::string::npos) j = s.size();
+    std::string word = s.substr(i, j - i);
+    i = j + 1;
+    const std::string joined = cur.empty() ? word : cur + " " + word;
+    if (fits(joined)) {
+      cur = joined;
+      continue;
+    }
+    if (!cur.empty()) lines.push_back(cur);
+    cur.clear();
+    while (!word.empty() && !fits(word)) {  // a word longer than a line
+      size_t n = word.size();
+      while (n > 1 && !fits(word.substr(0, n))) --n;
+      lines.push_back(word.substr(0, n));
+      word.erase(0, n);
+    }
+    cur = word;
+  }
+  if (!cur.empty() || lines.empty()) lines.push_back(cur);
+  return lines;
+}
+
 void legend(Frame& f, const std::vector<ChartSeries>& series, bool lines) {
   int y = kTop + 10;
-  for (size_t i = 0; i < series.size(); ++i, y += 28) {
+  for (size_t i = 0; i < series.size(); ++i, y += 10) {
     const int x = f.x1 + 25;
     if (lines) {
       cv::line(f.img, {x, y - 5}, {x + 26, y - 5}, colour(i), 3, cv::LINE_AA);
@@ -105,7 +136,10 @@ void legend(Frame& f, const std::vector<ChartSeries>& series, bool lines) {
     } else {
       cv::rectangle(f.img, {x, y - 14}, {x + 20, y + 2}, colour(i), cv::FILLED);
     }
-    put(f.img, shorten(series[i].name, 0.5, kRight - 70), {x + 34, y}, 0.5, kInk);
+    for (const std::string& l : legend_lines(series[i].name)) {
+      put(f.img, l, {x + 34, y}, 0.5, kInk);
+      y += 18;
+    }
   }
 }
 
@@ -118,6 +152,8 @@ double max_of(const std::vector<ChartSeries>& series) {
 }
 
 }  // namespace
+
+std::vector<std::string> legend_lines(const std::string& name) { return wrap(name, 0.5, kRight - 65); }
 
 cv::Mat bar_chart(const ChartText& t, const std::vector<std::string>& categories, const std::vector<ChartSeries>& series,
                   std::optional<double> y_max) {

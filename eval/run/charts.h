@@ -30,6 +30,9 @@ cv::Mat bar_chart(const ChartText& text, const std::vector<std::string>& categor
 cv::Mat line_chart(const ChartText& text, const std::vector<std::string>& x_labels,
                    const std::vector<ChartSeries>& series);
 
+// A series' name as the legend writes it: wrapped to the legend's width, never cut.
+std::vector<std::string> legend_lines(const std::string& name);
+
 // Throws std::runtime_error naming the file when it cannot be written.
 void write_png(const cv::Mat& image, const std::filesystem::path& path);
 

@@ -70,13 +70,26 @@ std::string rule(size_t n, size_t text = 1) {
   return s + "\n";
 }
 
-// Tables name runs by the served model; two runs of one model get their folder names too.
+// "incomplete: 5.0% answered" for a run with a request left without an answer, else "".
+std::string incomplete_mark(const RunSummary& r) {
+  if (r.answered >= r.asked) return "";
+  char b[64];
+  std::snprintf(b, sizeof b, "incomplete: %.1f%% answered",
+                r.asked > 0 ? 100.0 * static_cast<double>(r.answered) / static_cast<double>(r.asked) : 0.0);
+  return b;
+}
+
+// Tables and figures name runs by the served model; two runs of one model get their folder
+// names too; an incomplete run carries its answered share everywhere it is named.
 std::vector<std::string> labels(const std::vector<RunSummary>& runs) {
   std::map<std::string, int> seen;
   for (const auto& r : runs) ++seen[r.task + "\n" + r.label];
   std::vector<std::string> out;
-  for (const auto& r : runs)
-    out.push_back(seen[r.task + "\n" + r.label] > 1 ? r.label + " (" + r.dir.filename().string() + ")" : r.label);
+  for (const auto& r : runs) {
+    std::string name = seen[r.task + "\n" + r.label] > 1 ? r.label + " (" + r.dir.filename().string() + ")" : r.label;
+    if (const std::string mark = incomplete_mark(r); !mark.empty()) name += " [" + mark + "]";
+    out.push_back(std::move(name));
+  }
   return out;
 }
 
@@ -208,14 +221,19 @@ ReportFiles write_report(const std::vector<fs::path>& dirs, const fs::path& out)
   if (manifests.size() > 1)
     f.markdown += "**Warning: these runs are on " + std::to_string(manifests.size()) +
                   " different releases (manifest hashes differ); their numbers are not comparable.**\n\n";
-  f.markdown += row({"Model", "Task", "Asked for", "Release manifest", "Frames", "Decoding", "Run"}) + rule(7, 7);
+  f.markdown += row({"Model", "Task", "Asked for", "Release manifest", "Frames", "Answered", "Image budget", "Decoding", "Run"}) +
+                rule(9, 9);
   json runs_json = json::array();
   for (size_t i = 0; i < runs.size(); ++i) {
     const json& r = runs[i].run;
     const std::string manifest = at(r, {"release", "manifest_sha256"}).get<std::string>();
     const std::string frames = std::to_string(r.value("frames", 0)) + (r.value("limited", false) ? " (--limit)" : "");
-    f.markdown += row({names[i], runs[i].task, runs[i].model, manifest.substr(0, 12), frames, r.value("decoding", json()).dump(),
-                       runs[i].dir.string()});
+    const bool modified = !at(r, {"release", "modified_files"}).empty();
+    const json budget = r.value("image_pixel_budget", json("the prompts'"));
+    f.markdown += row({names[i], runs[i].task, runs[i].model, manifest.substr(0, 12) + (modified ? " (files modified)" : ""),
+                       frames, std::to_string(runs[i].answered) + " of " + std::to_string(runs[i].asked),
+                       budget.is_number() ? std::to_string(budget.get<int64_t>()) : budget.get<std::string>(),
+                       r.value("decoding", json()).dump(), runs[i].dir.string()});
     runs_json.push_back({{"name", names[i]},
                          {"dir", runs[i].dir.string()},
                          {"task", runs[i].task},
@@ -224,6 +242,10 @@ ReportFiles write_report(const std::vector<fs::path>& dirs, const fs::path& out)
                          {"decoding", r["decoding"]},
                          {"frames", r["frames"]},
                          {"limited", r["limited"]},
+                         {"answered", runs[i].answered},
+                         {"asked", runs[i].asked},
+                         {"complete", runs[i].answered >= runs[i].asked},
+                         {"image_pixel_budget", r.value("image_pixel_budget", json())},
                          {"toolkit_version", r["toolkit_version"]}});
   }
   f.markdown += "\n";

@@ -7,6 +7,7 @@
 #include <fstream>
 #include <map>
 #include <mutex>
+#include <optional>
 #include <set>
 #include <stdexcept>
 #include <thread>
@@ -61,6 +62,7 @@ struct Job {
 
 struct ReleaseInfo {
   std::string manifest_sha256;
+  std::map<std::string, std::string> file_sha256;  // manifest.json's files: release-relative path -> SHA-256
   std::string dataset_prefix = "data/V2X-Seq-SPD/", release_prefix = "data/covlm_bench/";
   std::string release_toolkit;
 };
@@ -79,6 +81,9 @@ ReleaseInfo read_release(const fs::path& release) {
   r.dataset_prefix = opts.value("dataset_prefix", r.dataset_prefix);
   r.release_prefix = opts.value("release_prefix", r.release_prefix);
   r.release_toolkit = j.value("provenance", json::object()).value("toolkit_version", "");
+  for (const auto& f : j.value("files", json::array()))
+    if (f.is_object() && f.contains("path") && f["path"].is_string())
+      r.file_sha256[f["path"].get<std::string>()] = f.value("sha256", "");
   return r;
 }
 
@@ -111,6 +116,7 @@ struct Selected {
   std::vector<std::string> frames;
   json decoding;
   fs::path file;
+  std::string file_sha256;  // of the bytes read
 };
 
 Selected select_rows(const RunOptions& o) {
@@ -118,6 +124,7 @@ Selected select_rows(const RunOptions& o) {
   s.file = o.release / (o.task == Task::Cdqa ? "cdqa_eval/prompts.jsonl" : "cp_eval/prompts.jsonl");
   std::vector<eval::InputProblem> problems;
   const std::string text = eval::read_text_file(s.file);
+  s.file_sha256 = sha256_hex(text);
   std::vector<eval::JsonlRow> all = eval::parse_jsonl(text, s.file.string(), problems);
   if (!problems.empty()) throw eval::InputError(problems);
   std::set<std::string> taken;
@@ -154,7 +161,8 @@ std::vector<Job> cdqa_jobs(const RunOptions& o, const Selected& s, const Release
       throw std::runtime_error(where(s.file, r.line) + ": field 'condition': expected valid, ego_only, blank or shuffled");
     if (!wants(o, j.condition)) continue;
     j.split = r.value.value("split", "");
-    j.budget = r.value.value("image_pixel_budget", s.decoding.value("image_pixel_budget", int64_t{0}));
+    j.budget = o.image_pixel_budget > 0 ? o.image_pixel_budget
+                                        : r.value.value("image_pixel_budget", s.decoding.value("image_pixel_budget", int64_t{0}));
     if (j.budget <= 0) throw std::runtime_error(where(s.file, r.line) + ": field 'image_pixel_budget': expected a positive number");
     const json images = r.value.value("images", json());
     if (!images.is_array() || images.empty())
@@ -182,7 +190,8 @@ std::vector<Job> cp_jobs(const RunOptions& o, const Selected& s, const ReleaseIn
   for (const auto& r : s.rows) {
     const json& v = r.value;
     const std::string prompt = need_string(v, "prompt", s.file, r.line);
-    const int64_t budget = v.value("image_pixel_budget", s.decoding.value("image_pixel_budget", int64_t{0}));
+    const int64_t budget = o.image_pixel_budget > 0 ? o.image_pixel_budget
+                                                    : v.value("image_pixel_budget", s.decoding.value("image_pixel_budget", int64_t{0}));
     if (budget <= 0) throw std::runtime_error(where(s.file, r.line) + ": field 'image_pixel_budget': expected a positive number");
     const fs::path ego = image(v, "ego_image", r.line);
     const bool has_infra = v.contains("infra_image") && v["infra_image"].is_string();
@@ -209,6 +218,32 @@ std::vector<Job> cp_jobs(const RunOptions& o, const Selected& s, const ReleaseIn
   return jobs;
 }
 
+// Every release file a run reads must be the one manifest.json lists, or the run's provenance
+// (the manifest's hash) would name files it did not use. `read`: release-relative path ->
+// SHA-256 of the bytes read. Returns the files that differ ({path, manifest_sha256, sha256}),
+// empty unless `allow` (otherwise a difference throws, naming the files).
+json check_release_files(const RunOptions& o, const ReleaseInfo& rel, const std::map<std::string, std::string>& read) {
+  json modified = json::array();
+  std::string listed;
+  for (const auto& [path, sha] : read) {
+    const auto it = rel.file_sha256.find(path);
+    if (it != rel.file_sha256.end() && it->second == sha) continue;
+    modified.push_back({{"path", path}, {"manifest_sha256", it == rel.file_sha256.end() ? json() : json(it->second)},
+                        {"sha256", sha}});
+    if (modified.size() <= 5)
+      listed += "\n  " + (o.release / path).string() + ": SHA-256 " + sha.substr(0, 16) + "..., " +
+                (it == rel.file_sha256.end() ? std::string("not listed in manifest.json")
+                                             : "manifest.json lists " + it->second.substr(0, 16) + "...");
+  }
+  if (!modified.empty() && !o.allow_modified_release)
+    throw std::runtime_error((o.release / "manifest.json").string() + ": " + std::to_string(modified.size()) +
+                             " release file(s) the run reads differ from the manifest:" + listed +
+                             (modified.size() > 5 ? "\n  ..." : "") +
+                             "\n(export the release again, or pass --allow-modified-release to run on these files and "
+                             "record their actual hashes in run.json)");
+  return modified;
+}
+
 // A run folder belongs to one task, model, release and decoding: a resume under other settings
 // would mix answers to different questions.
 void check_or_set_meta(db::Connection& c, const std::map<std::string, std::string>& want, const fs::path& out) {
@@ -223,6 +258,9 @@ void check_or_set_meta(db::Connection& c, const std::map<std::string, std::strin
   for (const auto& [k, v] : want) db::set_eval_run_meta(c, k, v);
   tx.commit();
 }
+
+// How a request is named in logs and errors: its frame and condition.
+std::string caller_id(const Job& j) { return j.sample_id + "/" + j.condition; }
 
 class Runner {
  public:
@@ -249,9 +287,10 @@ class Runner {
     rep_.source_images = files.size();
     progress_.set_total(static_cast<int64_t>(todo.size()));
     if (todo.empty()) {
-      progress_.finish();
+      finish();
       return;
     }
+    for (size_t i : todo) index_of_.emplace(caller_id(jobs_[i]), i);
     if (preflight) vlm::preflight(config);
     vlm::ClientConfig c = config;
     if (o_.log && !c.log) c.log = [this](const std::string& line) { progress_.note(line); };
@@ -268,23 +307,31 @@ class Runner {
       std::vector<vlm::Result> results = client_->poll(50);
       if (!results.empty()) store(results);
       take_errors();
+      progress_.asked(progress_asked_.exchange(0));
       if (!client_->gave_up().empty()) stop_ = true;
       if (workers_done_ == n_workers && client_->pending() == 0) break;
       if (Clock::now() - last_release > std::chrono::seconds(1)) {
         cache_.release_unused();
         last_release = Clock::now();
       }
-      progress_.add(0);
+      progress_.tick();
     }
     for (auto& t : workers) t.join();
     rep_.asking_seconds = std::chrono::duration<double>(Clock::now() - asking_from).count();
     take_errors();
-    rep_.not_started += static_cast<int64_t>(todo_.size() - std::min(todo_.size(), next_.load()));
+    const auto unasked = static_cast<int64_t>(todo_.size() - std::min(todo_.size(), next_.load()));
+    rep_.not_started += unasked;
+    progress_.not_started(unasked);
     rep_.gave_up = client_->gave_up();
     if (!rep_.gave_up.empty())
       progress_.note("eval run: stopped: " + rep_.gave_up + "; what arrived is stored, a rerun asks for the rest");
     rep_.image_encodings = cache_.encode_count();
     rep_.images_sent_as_is = sent_as_is_;
+    finish();
+  }
+
+  void finish() {
+    rep_.summary = progress_.summary();
     progress_.finish();
   }
 
@@ -352,13 +399,14 @@ class Runner {
       const Job& j = jobs_[ji];
       try {
         vlm::Request r;
-        r.caller_id = std::to_string(ji);
+        r.caller_id = caller_id(j);
         for (const auto& im : j.images) r.parts.push_back(vlm::image_part(vlm::data_url_of(get(im, j.budget))));
         r.parts.push_back(vlm::text_part(j.text));
         client_->submit(std::move(r), vlm::VlmClient::BuildBody::Now);  // the queue is bounded by target
+        progress_asked_++;
       } catch (const std::exception& e) {
         std::lock_guard<std::mutex> l(m_);
-        errors_.push_back(j.sample_id + " " + j.condition + ": " + e.what());
+        errors_.push_back(caller_id(j) + ": " + e.what());
       }
       for (const auto& im : j.images) {
         used(im.key);
@@ -377,7 +425,7 @@ class Runner {
     for (const auto& s : e) {
       progress_.note("eval run: " + s + " (not asked; a rerun tries again)");
       ++rep_.failed;
-      progress_.add(1, 1);
+      progress_.failed("image");
     }
   }
 
@@ -385,17 +433,18 @@ class Runner {
   void store(std::vector<vlm::Result>& results) {
     db::Transaction tx(db_);
     for (vlm::Result& r : results) {
-      const Job& j = jobs_.at(std::stoul(r.caller_id));
+      const Job& j = jobs_.at(index_of_.at(r.caller_id));
+      progress_.request_ended(r.attempts, r.status != vlm::ResultStatus::GaveUp && r.http_code > 0);
       if (r.status == vlm::ResultStatus::GaveUp) {
         ++rep_.not_started;
-        progress_.add(1, 1);
+        progress_.not_started();
         continue;
       }
       ++rep_.sent;
       const bool ok = r.status == vlm::ResultStatus::Ok || r.status == vlm::ResultStatus::Truncated;
       if (!ok) {
         ++rep_.failed;
-        progress_.note("eval run: " + j.sample_id + " " + j.condition + ": " + vlm::to_string(r.status) + ": " + r.error);
+        progress_.note("eval run: " + r.caller_id + ": " + vlm::to_string(r.status) + ": " + r.error);
       }
       db::CachedResponse c;
       c.request_key = j.key;
@@ -414,7 +463,8 @@ class Runner {
       c.completion_tokens = r.completion_tokens;
       db::store_response(db_, c);
       db::record_eval_answer(db_, j.sample_id, j.condition, j.key);
-      progress_.add(1, ok ? 0 : 1);
+      if (ok) progress_.passed();
+      else progress_.failed(r.http_code > 0 ? "HTTP " + std::to_string(r.http_code) : vlm::to_string(r.status));
     }
     tx.commit();
   }
@@ -438,6 +488,8 @@ class Runner {
   std::map<std::pair<int, int>, vlm::ImageCache::Image> blanks_;
   std::condition_variable cv_;
   std::vector<std::string> errors_;
+  std::map<std::string, size_t> index_of_;  // caller id -> job (read-only once workers run)
+  std::atomic<int64_t> progress_asked_{0};  // submitted by the workers, not yet counted
 
  public:
   json params_;
@@ -493,6 +545,19 @@ RunReport run_model_eval(const RunOptions& o) {
     j.key = db::request_key(config.model, p, j.text, keys);
   }
 
+  std::map<std::string, std::string> read_sha;
+  auto in_release = [&](const fs::path& p) -> std::optional<std::string> {
+    const fs::path r = p.lexically_relative(o.release);
+    if (r.empty() || *r.begin() == "..") return std::nullopt;
+    return r.generic_string();
+  };
+  read_sha[*in_release(sel.file)] = sel.file_sha256;
+  const fs::path refs = o.task == Task::Cdqa ? o.release / eval::kCdqaReferencesPath : eval::cp_references_in(o.release);
+  if (const auto r = in_release(refs)) read_sha[*r] = sha256_file_hex(refs);
+  for (const auto& [path, sha] : file_sha)
+    if (const auto r = in_release(path)) read_sha[*r] = sha;
+  const json modified = check_release_files(o, rel, read_sha);
+
   // A new run checks the servers before it creates anything; a resume only when it has
   // something to ask (a finished run rescored needs no server).
   bool preflighted = false;
@@ -508,6 +573,7 @@ RunReport run_model_eval(const RunOptions& o) {
                      {"model", config.model},
                      {"release_manifest_sha256", rel.manifest_sha256},
                      {"decoding", sel.decoding.dump()},
+                     {"image_budget", o.image_pixel_budget > 0 ? std::to_string(o.image_pixel_budget) : "the prompts'"},
                      {"prompt_version", params["prompt_version"].get<std::string>()}},
                     o.out);
 
@@ -530,6 +596,8 @@ RunReport run_model_eval(const RunOptions& o) {
   record.manifest_sha256 = rel.manifest_sha256;
   record.release_toolkit = rel.release_toolkit;
   record.model = config.model;
+  record.image_budget = o.image_pixel_budget;
+  record.modified_files = modified;
   for (const auto& j : jobs) record.asked.push_back({j.sample_id, j.condition, j.key, j.split, j.token});
   finish_run(record, *db, rep);
   rep.seconds = std::chrono::duration<double>(Clock::now() - t0).count();

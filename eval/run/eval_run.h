@@ -42,6 +42,9 @@ struct RunOptions {
   std::string split = "val";       // what the evaluators score ("" for all)
   bool preflight = true;           // GET /v1/models on each server first
   int encode_threads = 0;          // image encoding ahead of the event loop (0: one per core)
+  int64_t image_pixel_budget = 0;  // pixels per image sent (0: each prompt's image_pixel_budget, the paper's)
+  // Run even when release files differ from manifest.json; run.json records their actual hashes.
+  bool allow_modified_release = false;
   double progress_interval_s = 10;
   FILE* log = stderr;
 };
@@ -52,6 +55,7 @@ struct RunReport {
   int64_t sent = 0;          // answered over HTTP now (any status)
   int64_t failed = 0;        // of those, no usable answer (http, transport, bad response)
   int64_t not_started = 0;   // the client gave up before these were answered
+  int64_t answered = 0;      // requests of this run with a usable answer stored (now or before)
   std::string gave_up;       // why ("" when it did not)
   size_t image_encodings = 0;    // decoded, resized and encoded (a black frame once per size)
   size_t images_sent_as_is = 0;  // files already fit to send: their own bytes (the CDQA views)
@@ -63,6 +67,7 @@ struct RunReport {
   std::vector<std::string> served_models;  // what the server said answered
   nlohmann::json scores;     // the evaluator's JSON report
   std::string markdown;      // the evaluator's Markdown report
+  std::string summary;       // the progress model's counts in words (builder/util/progress.h)
 };
 
 // Throws std::runtime_error naming the file and field for a bad release, or when RUN/ was

@@ -62,9 +62,11 @@ void finish_run(const RunRecord& record, db::Connection& run_db, RunReport& rep)
   const fs::path pred_path = record.out / "predictions.jsonl";
   // The stored answer to this request (another key: an answer to another prompt), listed in
   // answers.jsonl either way.
+  rep.answered = 0;
   auto answer_to = [&](const AskedPrompt& q) -> const db::EvalAnswer* {
     const auto it = by_pair.find({q.sample_id, q.condition});
     const db::EvalAnswer* a = it != by_pair.end() && it->second.request_key == q.request_key ? &it->second : nullptr;
+    if (a && (a->status == "ok" || a->status == "truncated")) ++rep.answered;
     answers.push_back({{"sample_id", q.sample_id}, {"condition", q.condition}, {"request_key", q.request_key},
                        {"status", a ? a->status : "not_answered"}, {"server_model", a ? a->server_model : ""},
                        {"content", a ? json(a->content) : json()}});
@@ -132,6 +134,12 @@ void finish_run(const RunRecord& record, db::Connection& run_db, RunReport& rep)
                            (rep.served_models.empty() ? "" : " (served as " + rep.served_models.front() + ")") +
                            ", release manifest " + record.manifest_sha256.substr(0, 16) +
                            (record.limited ? ", " + std::to_string(record.frames.size()) + " frames (--limit)" : "") +
+                           (record.image_budget > 0 ? ", images at " + std::to_string(record.image_budget) + " pixels" : "") +
+                           (record.modified_files.empty() ? "" : ", MODIFIED release files") +
+                           (rep.answered < static_cast<int64_t>(record.asked.size())
+                                ? ", INCOMPLETE: " + std::to_string(rep.answered) + " of " +
+                                      std::to_string(record.asked.size()) + " requests answered"
+                                : "") +
                            ", covlm " + kToolkitVersion + ".\n\n";
   rep.markdown = head + rep.markdown;
   write_file_atomic(record.out / "scores.json",
@@ -155,8 +163,11 @@ void write_run_json(const RunRecord& r, const RunReport& rep) {
        {{"path", fs::absolute(r.release).lexically_normal().string()},
         {"manifest_sha256", r.manifest_sha256},
         {"toolkit_version", r.release_toolkit},
-        {"prompts_file", fs::relative(r.prompts_file, r.release).string()}}},
+        {"prompts_file", fs::relative(r.prompts_file, r.release).string()},
+        {"modified_files", r.modified_files}}},
       {"decoding", r.decoding},
+      {"image_pixel_budget", r.image_budget > 0 ? json(r.image_budget) : json("the prompts' image_pixel_budget")},
+      {"answered", {{"requests", r.asked.size()}, {"answered", rep.answered}}},
       {"request_params", r.params},
       {"split", r.split},
       {"frames", r.frames.size()},
@@ -190,6 +201,9 @@ RunSummary read_run(const fs::path& dir) {
   s.scores = scores["report"];
   s.model = s.run["model"].value("asked", "");
   const json served = s.run["model"].value("served", json::array());
+  const json answered = s.run.value("answered", json::object());
+  s.asked = answered.value("requests", int64_t{0});
+  s.answered = answered.value("answered", s.asked);
   s.label = !served.empty() && served[0].is_string() && !served[0].get<std::string>().empty() ? served[0].get<std::string>()
                                                                                               : s.model;
   return s;

@@ -27,6 +27,10 @@ struct RunRecord {
   std::vector<std::string> frames;  // the frames asked about
   bool limited = false;             // --limit: scored over `frames` only
   nlohmann::json decoding, params;
+  int64_t image_budget = 0;  // --image-budget (0: the prompts' own)
+  // Release files read whose SHA-256 is not manifest.json's ({path, manifest_sha256, sha256});
+  // empty unless --allow-modified-release.
+  nlohmann::json modified_files = nlohmann::json::array();
   std::vector<AskedPrompt> asked;
 };
 
@@ -48,6 +52,9 @@ struct RunSummary {
   std::string label;       // the served model (or the model asked for), what tables show
   nlohmann::json run;      // run.json
   nlohmann::json scores;   // scores.json "report"
+  // Requests of the run with a usable answer, and all of them (from answers.jsonl); a run with
+  // fewer answered than asked is incomplete.
+  int64_t answered = 0, asked = 0;
 };
 RunSummary read_run(const std::filesystem::path& dir);
 

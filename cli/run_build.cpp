@@ -4,6 +4,7 @@
 #include <sstream>
 
 #include "builder/build.h"
+#include "cli/client_options.h"
 #include "cli/commands.h"
 #include "cli/options.h"
 #include "db/work_db.h"
@@ -55,31 +56,16 @@ int RunBuild(int argc, char** argv) {
   g->add_option("--prompts", o.drafts.prompts_file, "prompts file (default: templates/draft-prompts-v1.json)")
       ->check(CLI::ExistingFile);
   g->add_option("--layers", layers, "layers to draft (default: L2,L3,L4)");
-  g->add_option("--vlm-url", c.base_urls, "server base URL, repeatable (requests go to the least busy); default http://127.0.0.1:8000");
   g->add_option("--model", c.model, "served model name, e.g. Qwen/Qwen3-VL-32B-Instruct");
-  g->add_option("--api-key-env", c.api_key_env, "NAME of the environment variable holding the API key (the key itself is never logged or stored)");
-  g->add_option("--max-in-flight", c.max_in_flight, "requests in flight over all servers")
-      ->capture_default_str()->check(Finite(1, 4096));
-  g->add_option("--max-in-flight-per-server", c.max_in_flight_per_endpoint, "requests in flight per server")
-      ->capture_default_str()->check(Finite(1, 4096));
-  g->add_option("--connect-timeout", c.connect_timeout_s, "seconds")->capture_default_str()->check(Finite(0.001, 86400));
-  g->add_option("--timeout", c.total_timeout_s, "seconds per attempt, connect to last byte")
-      ->capture_default_str()->check(Finite(0.001, 86400));
-  g->add_option("--retries", c.max_retries, "retries for 429, 5xx and dropped connections")
-      ->capture_default_str()->check(Finite(0, 1000));
-  g->add_option("--max-tokens", c.max_tokens, "max_tokens per request")->capture_default_str()->check(Finite(1, 1e6));
-  g->add_option("--seed", c.seed, "sampling seed (temperature is 0)")->capture_default_str();
+  add_client_options(*g, c, kServerOptions | kTransportOptions | kSamplingOptions | kExtraBodyOption);
   g->add_option("--image-budget", o.drafts.image_pixel_budget, "pixels per image sent (sides multiples of 32)")
       ->capture_default_str()->check(Finite(1024, 1e9));
   g->add_option("--max-attempts", o.drafts.max_attempts, "attempts per item when a draft fails a check")
       ->capture_default_str()->check(Finite(1, 100));
-  g->add_option("--temperature", c.temperature, "sampling temperature")->capture_default_str()->check(Finite(0, 10));
-  g->add_option("--extra-body", c.extra_body,
-                "JSON object merged into every request body, e.g. '{\"repetition_penalty\": 1.05}' or vLLM's "
-                "chat_template_kwargs (it may not set model or messages)");
-  g->add_option("--give-up-after", c.give_up_after_s,
-                "seconds: when every server has failed this long, stop, keep what arrived and exit 3 (0: never)")
-      ->capture_default_str()->check(Finite(0, 1e7));
+  g->add_option("--max-fail-share", o.drafts.max_fail_share,
+                "the share of this run's drafts that may fail their checks; above it (or when every draft fails) "
+                "the run exits 5 after storing everything")
+      ->capture_default_str()->check(Finite(0, 1));
   g->add_flag("--skip-preflight", skip_preflight, "do not check GET /v1/models on each server before drafting (for servers without the route)");
   g->add_flag("--refresh", o.drafts.refresh, "ask the server again even for cached requests");
   g->add_option("--limit", o.drafts.limit, "draft at most this many items in this run")->check(Finite(0, 1e12));
@@ -111,16 +97,30 @@ int RunBuild(int argc, char** argv) {
   if (r.drafts) total += r.drafts->seconds;
   std::printf("work database %s: %d sequence(s) dropped (not in train/val); total %.2f s\n",
               o.work_db.string().c_str(), r.dropped_sequences, total);
-  if (r.drafts && !r.drafts->gave_up.empty()) {
+  if (!r.drafts) return 0;
+  const DraftReport& d = *r.drafts;
+  std::printf("drafts: %s\n", d.summary.c_str());
+  if (!d.gave_up.empty()) {
     std::printf("drafting stopped early: %s\n%lld item(s) have no draft yet (%lld not started); what arrived is stored: "
                 "run the same command again when a server answers\n",
-                r.drafts->gave_up.c_str(), static_cast<long long>(r.drafts->no_draft + r.drafts->blocked + r.drafts->not_started),
-                static_cast<long long>(r.drafts->not_started));
+                d.gave_up.c_str(), static_cast<long long>(d.no_draft + d.blocked + d.not_started),
+                static_cast<long long>(d.not_started));
     return 3;
   }
-  if (r.drafts && r.drafts->no_draft + r.drafts->blocked > 0) {
+  if (d.waiting_for_failed_l2 > 0)
+    std::printf("%lld L3/L4 item(s) were not asked: their frame's L2 failed its checks (covlm stats --work %s --failures "
+                "lists why; a reviewer's correction or regeneration of those L2 lets a rerun ask them)\n",
+                static_cast<long long>(d.waiting_for_failed_l2), o.work_db.string().c_str());
+  if (too_many_failed(d, o.drafts.max_fail_share)) {
+    std::printf("drafting failed: %lld of %lld draft(s) written fail their checks (more than --max-fail-share %g); "
+                "everything is stored: look at covlm stats --work %s --failures before asking for more\n",
+                static_cast<long long>(d.kept_with_failures), static_cast<long long>(d.drafted), o.drafts.max_fail_share,
+                o.work_db.string().c_str());
+    return 5;
+  }
+  if (d.no_draft + d.blocked + d.not_started > 0) {
     std::printf("%lld item(s) have no draft yet; run the same command again to retry them\n",
-                static_cast<long long>(r.drafts->no_draft + r.drafts->blocked));
+                static_cast<long long>(d.no_draft + d.blocked + d.not_started));
     return 3;
   }
   return 0;

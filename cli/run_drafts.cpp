@@ -6,6 +6,7 @@
 #include <sstream>
 
 #include "builder/drafts/batch.h"
+#include "cli/client_options.h"
 #include "cli/commands.h"
 #include "cli/dispatch.h"
 #include "cli/options.h"
@@ -34,13 +35,11 @@ int ExportBatch(int argc, char** argv) {
   g->add_option("--rules", d.rules_file, "rules file (default: templates/rules-v2.json)")->check(CLI::ExistingFile);
   g->add_option("--prompts", d.prompts_file, "prompts file (default: templates/draft-prompts-v1.json)")->check(CLI::ExistingFile);
   g->add_option("--layers", layers, "layers to draft (default: L2,L3,L4)");
-  g->add_option("--max-tokens", c.max_tokens, "max_tokens per request")->capture_default_str()->check(Finite(1, 1e6));
-  g->add_option("--seed", c.seed, "sampling seed")->capture_default_str();
-  g->add_option("--temperature", c.temperature, "sampling temperature")->capture_default_str()->check(Finite(0, 10));
+  add_client_options(*g, c, kSamplingOptions);
   g->add_option("--image-budget", d.image_pixel_budget, "pixels per image sent")->capture_default_str()->check(Finite(1024, 1e9));
   g->add_option("--max-attempts", d.max_attempts, "attempts per item when a draft fails a check")
       ->capture_default_str()->check(Finite(1, 100));
-  g->add_option("--extra-body", c.extra_body, "JSON object merged into every request body (not model or messages)");
+  add_client_options(*g, c, kExtraBodyOption);
   g->add_option("--limit", d.limit, "export at most this many items' requests")->check(Finite(0, 1e12));
   CLI11_PARSE(app, argc, argv);
 
@@ -62,13 +61,18 @@ int ExportBatch(int argc, char** argv) {
 
   const drafts::BatchExportReport r = drafts::export_batch(o);
   std::printf("export-batch: %lld request(s) (L2 %lld, L3 %lld, L4 %lld) in %zu file(s) under %s; %lld item(s) wait "
-              "for their frame's L2; %lld draft(s) written from answers already imported; %.1f s\n",
+              "for their frame's L2 (next round), %lld for an L2 that failed its checks; %lld draft(s) written from "
+              "answers already imported; %.1f s\n",
               static_cast<long long>(r.requests), static_cast<long long>(r.l2), static_cast<long long>(r.l3),
               static_cast<long long>(r.l4), r.shards.size(), o.out_dir.string().c_str(),
-              static_cast<long long>(r.drafts.blocked), static_cast<long long>(r.drafts.drafted), r.seconds);
+              static_cast<long long>(r.drafts.blocked), static_cast<long long>(r.drafts.waiting_for_failed_l2),
+              static_cast<long long>(r.drafts.drafted), r.seconds);
+  std::printf("export-batch: %s\n", r.drafts.summary.c_str());
   if (r.requests == 0)
-    std::printf(r.drafts.blocked == 0 ? "nothing left to ask: drafting is complete\n"
-                                      : "nothing to ask, but items are blocked: see covlm stats\n");
+    std::printf(r.drafts.blocked + r.drafts.waiting_for_failed_l2 == 0
+                    ? "nothing left to ask: drafting is complete\n"
+                    : "nothing to ask, but items wait for an L2 description that failed its checks: see covlm stats "
+                      "--failures\n");
   else
     std::printf("next: run each file through the engine (docs/batch-drafting.md), then covlm drafts import-batch --work %s OUTPUT...\n",
                 work.string().c_str());

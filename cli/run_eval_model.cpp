@@ -5,6 +5,7 @@
 
 #include <cstdio>
 
+#include "cli/client_options.h"
 #include "cli/commands.h"
 #include "cli/options.h"
 #include "eval/answer_normalize.h"
@@ -31,21 +32,15 @@ int RunEvalModel(int argc, char** argv) {
   app.add_option("--limit", o.limit, "only the first N frames of the prompts file (scored over those frames)")
       ->check(Finite(0, 1e12));
   app.add_option("--split", o.split, "split to run and score (\"\" for all)")->capture_default_str();
-  app.add_option("--vlm-url", c.base_urls, "server base URL, repeatable; default http://127.0.0.1:8000");
   app.add_option("--model", c.model, "served model name")->required();
-  app.add_option("--api-key-env", c.api_key_env, "NAME of the environment variable holding the API key (never logged)");
-  app.add_option("--max-in-flight", c.max_in_flight, "requests in flight over all servers")
-      ->capture_default_str()->check(Finite(1, 4096));
-  app.add_option("--max-in-flight-per-server", c.max_in_flight_per_endpoint, "requests in flight per server")
-      ->check(Finite(1, 4096));
-  app.add_option("--timeout", c.total_timeout_s, "seconds per attempt")->capture_default_str()->check(Finite(0.001, 86400));
-  app.add_option("--retries", c.max_retries, "retries for 429, 5xx and dropped connections")
-      ->capture_default_str()->check(Finite(0, 1000));
-  app.add_option("--seed", c.seed, "sampling seed (the release's decoding sets temperature and max tokens)")
-      ->capture_default_str();
-  app.add_option("--extra-body", c.extra_body, "JSON object merged into every request body (not model or messages)");
-  app.add_option("--give-up-after", c.give_up_after_s, "seconds every server may fail before the run stops (0: never)")
-      ->capture_default_str()->check(Finite(0, 1e7));
+  add_client_options(app, c, kServerOptions | kTransportOptions | kSeedOption | kExtraBodyOption);
+  app.add_option("--image-budget", o.image_pixel_budget,
+                 "pixels per image sent (default: each prompt's image_pixel_budget, the paper's; a smaller one "
+                 "shrinks request bodies a server refuses as too large)")
+      ->check(Finite(1024, 1e9));
+  app.add_flag("--allow-modified-release", o.allow_modified_release,
+               "run even when release files differ from their SHA-256 in manifest.json (run.json then records the "
+               "files' actual hashes)");
   app.add_option("--encode-threads", o.encode_threads, "threads encoding images ahead of the requests (0: one per core)")
       ->capture_default_str()->check(Finite(0, 64));
   app.add_flag("--skip-preflight", skip_preflight, "do not check GET /v1/models first");
@@ -55,14 +50,18 @@ int RunEvalModel(int argc, char** argv) {
   o.out = out;
   o.spd_root = spd;
   o.preflight = !skip_preflight;
+  if (c.base_urls.empty()) c.base_urls = {"http://127.0.0.1:8000"};
   try {
     const evalrun::RunReport r = evalrun::run_model_eval(o);
     std::fprintf(stderr,
                  "eval run %s: %lld request(s): %lld stored before, %lld sent (%lld failed), %lld not started; "
-                 "%zu image(s): %zu sent as they are, %zu encoding(s); %.1f s\n",
+                 "%zu image(s): %zu sent as they are, %zu encoding(s); %.1f s\neval run %s: this invocation: %s\n",
                  task.c_str(), static_cast<long long>(r.requests), static_cast<long long>(r.stored),
                  static_cast<long long>(r.sent), static_cast<long long>(r.failed), static_cast<long long>(r.not_started),
-                 r.source_images, r.images_sent_as_is, r.image_encodings, r.seconds);
+                 r.source_images, r.images_sent_as_is, r.image_encodings, r.seconds, task.c_str(), r.summary.c_str());
+    if (r.answered < r.requests)
+      std::fprintf(stderr, "eval run %s: INCOMPLETE: %lld of %lld request(s) have an answer; the scores count the rest "
+                   "as missing (wrong)\n", task.c_str(), static_cast<long long>(r.answered), static_cast<long long>(r.requests));
     std::fwrite(r.markdown.data(), 1, r.markdown.size(), stdout);
     if (!r.gave_up.empty()) {
       std::fprintf(stderr, "eval run: gave up (%s); rerun the same command to ask for the rest\n", r.gave_up.c_str());

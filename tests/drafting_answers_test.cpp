@@ -92,32 +92,59 @@ TEST(DraftingAnswers, NonStringAnswerOfARuleTemplateIsACheckFailureNotACrash) {
 }
 
 TEST(DraftingAnswers, EveryFieldOfTheWrongTypeIsStoredAsAFailureAndNoLaterStageStops) {
+  // An L2 description that fails its checks leaves its frame's L3/L4 unasked: the L2 answers
+  // of the wrong type go to a database of their own, the L3/L4 ones follow good L2 answers.
+  const fs::path l2db = rule_db("answers-types-l2");
   const fs::path dbp = rule_db("answers-types");
   std::mutex m;
   std::map<std::string, int> per_schema;
+  bool wrong_l2 = true;
   ModelServer server([&](const Seen& s) {
     Reply r;
     std::lock_guard<std::mutex> l(m);
-    r.content = with_wrong_type(s, per_schema[s.schema]++);
+    if (wrong_l2 || s.schema != "covlm_l2_scene_description") r.content = with_wrong_type(s, per_schema[s.schema]++);
     return r;
   });
-  DraftOptions o = http_options(dbp, server);
+  DraftOptions o = http_options(l2db, server);
   o.max_attempts = 1;
+  o.layers = {covlm::Layer::L2};
   DraftReport r;
   ASSERT_NO_THROW(r = run_drafts(o));
   EXPECT_EQ(r.drafted, r.items);
   EXPECT_EQ(r.passed, 0);
-  db::WorkDb w(dbp);
   std::set<std::string> messages, kinds;
-  for (const auto& v : db::current_versions(w.conn())) {
-    EXPECT_EQ(v.draft_status, "failed_checks") << v.item_id;
-    for (const auto& c : v.checks)
-      if (c.check == "schema")
-        for (const auto& msg : c.messages) {
-          messages.insert(msg.substr(0, msg.find(" is ")));
-          kinds.insert(msg.substr(msg.find(" is ") + 4));
-        }
+  auto collect = [&](db::WorkDb& w) {
+    for (const auto& v : db::current_versions(w.conn())) {
+      if (v.draft_status == "passed") continue;
+      for (const auto& c : v.checks)
+        if (c.check == "schema")
+          for (const auto& msg : c.messages) {
+            messages.insert(msg.substr(0, msg.find(" is ")));
+            kinds.insert(msg.substr(msg.find(" is ") + 4));
+          }
+    }
+  };
+  {
+    db::WorkDb w(l2db);
+    collect(w);
   }
+  {
+    std::lock_guard<std::mutex> l(m);
+    wrong_l2 = false;
+  }
+  o.work_db = dbp;
+  o.layers = {kDraftedLayers.begin(), kDraftedLayers.end()};
+  ASSERT_NO_THROW(r = run_drafts(o));
+  EXPECT_EQ(r.drafted, r.items);
+  db::WorkDb w(dbp);
+  const int64_t l2 = count(w, "SELECT COUNT(*) FROM items WHERE layer = 'L2'");
+  EXPECT_EQ(r.passed, l2);  // the good L2 descriptions only
+  for (const auto& v : db::current_versions(w.conn())) {
+    if (v.item_id.find(".L2") == std::string::npos) {
+      EXPECT_EQ(v.draft_status, "failed_checks") << v.item_id;
+    }
+  }
+  collect(w);
   // Every kind of wrong value was met and named.
   for (const char* k : {"a number, expected a string", "an array, expected a string", "null, expected a string",
                         "an object, expected a string", "a boolean, expected a string"})
@@ -128,7 +155,7 @@ TEST(DraftingAnswers, EveryFieldOfTheWrongTypeIsStoredAsAFailureAndNoLaterStageS
   CheckStageReport c;
   ASSERT_NO_THROW(c = run_check_stage(o));
   EXPECT_EQ(c.changed, 0);
-  EXPECT_EQ(c.passed, 0);
+  EXPECT_EQ(c.passed, l2);
   // The release reads every stored draft too.
   exports::ReleaseOptions ro;
   ro.work_db = dbp;

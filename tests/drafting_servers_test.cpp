@@ -24,9 +24,26 @@ double since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
-std::vector<std::string> build_args(const fs::path& db, const std::string& url, std::vector<std::string> extra = {}) {
+// The first line of `text` that contains `what` ("" when none).
+std::string line_with(const std::string& text, const std::string& what) {
+  const size_t at = text.find(what);
+  if (at == std::string::npos) return "";
+  const size_t begin = text.rfind('\n', at);
+  const size_t end = text.find('\n', at);
+  return text.substr(begin == std::string::npos ? 0 : begin + 1,
+                     (end == std::string::npos ? text.size() : end) - (begin == std::string::npos ? 0 : begin + 1));
+}
+
+int occurrences(const std::string& text, const std::string& what) {
+  int n = 0;
+  for (size_t at = text.find(what); at != std::string::npos; at = text.find(what, at + what.size())) ++n;
+  return n;
+}
+
+std::vector<std::string> build_args(const fs::path& db, const std::string& url, std::vector<std::string> extra = {},
+                                    const std::string& layers = "L2") {
   std::vector<std::string> a = {"build", "--work", db.string(), "--spd", tree_root().string(), "--stages", "drafts",
-                                "--drafter", "http", "--vlm-url", url, "--model", "m", "--layers", "L2",
+                                "--drafter", "http", "--vlm-url", url, "--model", "m", "--layers", layers,
                                 "--image-budget", "131072"};
   a.insert(a.end(), extra.begin(), extra.end());
   return a;
@@ -39,6 +56,17 @@ void expect_finished_without_duplicates(const fs::path& dbp) {
   EXPECT_GT(items, 0);
   EXPECT_EQ(count(w, "SELECT COUNT(*) FROM item_versions v JOIN items i USING(item_id) WHERE i.layer = 'L2'"), items);
   EXPECT_EQ(count(w, "SELECT COUNT(*) FROM item_versions WHERE draft_status = 'passed'"), items);
+}
+
+// A run that stopped stored nothing, and a rerun against a good server finishes the job.
+void expect_nothing_stored_then_a_good_server_finishes(const fs::path& dbp, const fs::path& log) {
+  {
+    db::WorkDb w(dbp);
+    EXPECT_EQ(count(w, "SELECT COUNT(*) FROM item_versions"), 0);
+  }
+  ModelServer good;
+  EXPECT_EQ(wait_exit(spawn_covlm(build_args(dbp, good.url()), log)), 0) << slurp(log);
+  expect_finished_without_duplicates(dbp);
 }
 
 TEST(DraftingServers, PersistentServiceUnavailableGivesUpWithinTheBoundAndARerunFinishes) {
@@ -55,8 +83,13 @@ TEST(DraftingServers, PersistentServiceUnavailableGivesUpWithinTheBoundAndARerun
       << slurp(log);
   EXPECT_LT(since(t0), 2 + 6.0);
   const std::string out = slurp(log);
-  EXPECT_NE(out.find("drafting stopped early: every server has failed for 2.000 s"), std::string::npos) << out;
-  EXPECT_NE(out.find("HTTP 503 from " + server.url() + ": engine overloaded"), std::string::npos) << out;
+  EXPECT_NE(out.find("drafting stopped early: every server has failed for 2."), std::string::npos) << out;
+  EXPECT_NE(out.find("(give-up bound 2 s); last errors: HTTP 503 from " + server.url() + ": engine overloaded"),
+            std::string::npos)
+      << out;
+  // The stopping line names the server once.
+  const std::string stopped = line_with(out, "drafting stopped early");
+  EXPECT_EQ(occurrences(stopped, server.url()), 1) << stopped;
   // The breaker kept the failing server to a probe at a time: few requests, not a storm.
   EXPECT_LT(server.requests(), 40);
   {
@@ -85,14 +118,17 @@ TEST(DraftingServers, ClosedPortFailsThePreflightOrGivesUpWithoutIt) {
   EXPECT_LT(since(t0), 2 + 6.0);
   const std::string out = slurp(log);
   EXPECT_NE(out.find("drafting stopped early"), std::string::npos) << out;
-  EXPECT_NE(out.find(url + ": no HTTP answer from " + url), std::string::npos) << out;
-  {
-    db::WorkDb w(dbp);
-    EXPECT_EQ(count(w, "SELECT COUNT(*) FROM item_versions"), 0);
-  }
-  ModelServer good;
-  EXPECT_EQ(wait_exit(spawn_covlm(build_args(dbp, good.url()), log)), 0) << slurp(log);
-  expect_finished_without_duplicates(dbp);
+  EXPECT_NE(out.find("last errors: no HTTP answer from " + url), std::string::npos) << out;
+  EXPECT_EQ(occurrences(line_with(out, "drafting stopped early"), url), 1) << out;
+  // Nothing was answered: no rate, no ETA, nothing "done"; the attempts are counted.
+  const std::string summary = line_with(out, "(stopped)");
+  EXPECT_NE(summary.find(" 0 answered"), std::string::npos) << out;
+  EXPECT_EQ(summary.find(" 0 attempts"), std::string::npos) << summary;
+  EXPECT_NE(summary.find(" not started"), std::string::npos) << summary;
+  EXPECT_EQ(out.find("answers/s"), std::string::npos) << out;
+  EXPECT_EQ(out.find("ETA"), std::string::npos) << out;
+  EXPECT_EQ(out.find("(done)"), std::string::npos) << out;
+  expect_nothing_stored_then_a_good_server_finishes(dbp, log);
 }
 
 TEST(DraftingServers, ServerSlowerThanTheTimeoutGivesUpAndReportsProgressWhileWaiting) {
@@ -245,8 +281,167 @@ TEST(DraftingServers, TemperatureExtraBodyAndUserAgentReachTheServer) {
     EXPECT_THROW(run_drafts(o), std::invalid_argument) << bad;
   }
   const fs::path log = dbp.parent_path() / "log.txt";
-  EXPECT_EQ(wait_exit(spawn_covlm(build_args(dbp, server.url(), {"--extra-body", R"({"model": "x"})"}), log)), 1);
-  EXPECT_NE(slurp(log).find("extra body must not set \"model\""), std::string::npos) << slurp(log);
+  EXPECT_EQ(wait_exit(spawn_covlm(build_args(dbp, server.url(), {"--extra-body", R"({"model": "x"})"}), log)), 2);
+  EXPECT_NE(slurp(log).find("must not set \"model\""), std::string::npos) << slurp(log);
+}
+
+// A server that takes the request and then hangs costs --stall-after per attempt, and the
+// give-up bound holds as for a dead one (not the ten minutes of --timeout).
+TEST(DraftingServers, ServerThatStallsAfterTheHeadersIsBoundedByTheGiveUpBound) {
+  const fs::path dbp = rule_db("servers-stall");
+  const fs::path log = dbp.parent_path() / "log.txt";
+  {
+    ModelServer server([](const Seen&) {
+      Reply r;
+      r.stall_after_headers_ms = 4000;
+      return r;
+    });
+    const auto t0 = std::chrono::steady_clock::now();
+    EXPECT_EQ(wait_exit(spawn_covlm(build_args(dbp, server.url(), {"--stall-after", "0.3", "--give-up-after", "1.5"}), log)), 3)
+        << slurp(log);
+    EXPECT_LT(since(t0), 1.5 + 2.5);
+    const std::string out = slurp(log);
+    EXPECT_NE(out.find("no answer for 0.3 s from " + server.url() + " (it stalled after the reply's headers"),
+              std::string::npos)
+        << out;
+    // The time it says is the time it was, within the bound.
+    const std::string stopped = line_with(out, "drafting stopped early: every server has failed for ");
+    ASSERT_FALSE(stopped.empty()) << out;
+    const double said = std::stod(stopped.substr(stopped.find(" for ") + 5));
+    EXPECT_GE(said, 1.5) << stopped;
+    EXPECT_LT(said, 2.5) << stopped;
+    EXPECT_NE(stopped.find("(give-up bound 1.5 s)"), std::string::npos) << stopped;
+  }
+  expect_nothing_stored_then_a_good_server_finishes(dbp, log);
+}
+
+// Mid-body stalls and streamed replies, at the client: each is named for what it is.
+TEST(DraftingServers, StallMidBodyAndAStreamedReplyAreNamedForWhatTheyAre) {
+  ModelServer server([](const Seen& s) {
+    Reply r;
+    if (s.text.find("stall") != std::string::npos) r.stall_mid_body_ms = 3000;
+    else r.stream = true;
+    return r;
+  });
+  vlm::ClientConfig c;
+  c.base_urls = {server.url()};
+  c.model = "m";
+  c.stall_after_s = 0.2;
+  c.max_retries = 0;
+  c.max_bad_response_retries = 0;
+  vlm::VlmClient client(c);
+  vlm::Request stall, stream;
+  stall.caller_id = "stall";
+  stall.parts = {vlm::text_part("stall")};
+  stream.caller_id = "stream";
+  stream.parts = {vlm::text_part("stream")};
+  const auto t0 = std::chrono::steady_clock::now();
+  const auto results = client.run_all({stall, stream});
+  EXPECT_LT(since(t0), 2.0);
+  EXPECT_EQ(results[0].status, vlm::ResultStatus::TransportError);
+  EXPECT_NE(results[0].error.find("no answer for 0.2 s from " + server.url() + " (it stalled after "), std::string::npos)
+      << results[0].error;
+  EXPECT_NE(results[0].error.find(" bytes of its reply"), std::string::npos) << results[0].error;
+  EXPECT_EQ(results[1].status, vlm::ResultStatus::BadResponse);
+  EXPECT_NE(results[1].error.find("the server streamed its reply as server-sent events"), std::string::npos)
+      << results[1].error;
+  // Asking for a stream is refused before anything is sent, with the reason.
+  for (const char* bad : {R"({"stream": true})", R"({"n": 2})", R"({"tools": []})"}) {
+    vlm::ClientConfig b = c;
+    b.extra_body = bad;
+    EXPECT_THROW(vlm::VlmClient{b}, std::invalid_argument) << bad;
+  }
+  EXPECT_EQ(vlm::extra_body_problem(R"({"stream": false, "n": 1})"), "");
+  const fs::path dbp = rule_db("servers-stream");
+  const fs::path log = dbp.parent_path() / "log.txt";
+  EXPECT_EQ(wait_exit(spawn_covlm(build_args(dbp, server.url(), {"--extra-body", R"({"stream": true})"}), log)), 2);
+  EXPECT_NE(slurp(log).find("\"stream\": covlm reads one JSON reply per request, not a stream of server-sent events"),
+            std::string::npos)
+      << slurp(log);
+  EXPECT_EQ(server.requests(), 2);
+}
+
+// An L2 description that failed its checks is not built on, and a run whose drafts all fail
+// says so with its own exit status, everything stored.
+TEST(DraftingServers, DraftsThatAllFailTheirChecksExitFiveAndTheirFramesL3IsNotAsked) {
+  const fs::path dbp = rule_db("servers-allfail");
+  ModelServer server([](const Seen& s) {
+    Reply r;
+    if (s.schema == "covlm_l2_scene_description") r.content = R"({"ego_view": "", "roadside_view": ""})";
+    return r;
+  });
+  const fs::path log = dbp.parent_path() / "log.txt";
+  EXPECT_EQ(wait_exit(spawn_covlm(build_args(dbp, server.url(), {"--max-attempts", "1"}, "L2,L3"), log)), 5) << slurp(log);
+  const std::string out = slurp(log);
+  db::WorkDb w(dbp);
+  const int64_t l2 = count(w, "SELECT COUNT(*) FROM items WHERE layer = 'L2'");
+  EXPECT_EQ(count(w, "SELECT COUNT(*) FROM item_versions WHERE draft_status = 'failed_checks'"), l2);
+  EXPECT_EQ(count(w, "SELECT COUNT(*) FROM item_versions v JOIN items i USING(item_id) WHERE i.layer = 'L3'"), 0);
+  for (const Seen& s : server.seen()) EXPECT_EQ(s.schema, "covlm_l2_scene_description");
+  EXPECT_EQ(server.requests(), l2);
+  EXPECT_NE(out.find("drafting failed: " + std::to_string(l2) + " of " + std::to_string(l2) +
+                     " draft(s) written fail their checks (more than --max-fail-share 0.5)"),
+            std::string::npos)
+      << out;
+  const int64_t l3 = count(w, "SELECT COUNT(*) FROM items WHERE layer = 'L3'");
+  EXPECT_NE(out.find(std::to_string(l3) + " L3/L4 item(s) were not asked: their frame's L2 failed its checks"),
+            std::string::npos)
+      << out;
+  // Waiting is not failing: the L3 items are counted as waiting, by reason.
+  EXPECT_NE(out.find(std::to_string(l2) + " failed (checks " + std::to_string(l2) + "), " + std::to_string(l3) +
+                     " waiting (L2 failed its checks " + std::to_string(l3) + ")"),
+            std::string::npos)
+      << out;
+  DraftReport half;
+  half.drafted = 10;
+  half.passed = 5;
+  half.kept_with_failures = 5;
+  EXPECT_FALSE(too_many_failed(half, 0.5));
+  EXPECT_TRUE(too_many_failed(half, 0.4));
+}
+
+// A refused key stops its server at once, says which option to look at, and asks nothing more.
+TEST(DraftingServers, RefusedKeyStopsTheServerAtOnceWithAHintNamingTheKeyOption) {
+  const fs::path dbp = rule_db("servers-401");
+  ModelServer server([](const Seen&) {
+    Reply r;
+    r.status = 401;
+    r.body = R"({"error": {"message": "Invalid API key", "type": "invalid_request_error"}})";
+    return r;
+  });
+  const fs::path log = dbp.parent_path() / "log.txt";
+  const auto t0 = std::chrono::steady_clock::now();
+  EXPECT_EQ(wait_exit(spawn_covlm(build_args(dbp, server.url(), {"--max-in-flight", "1"}), log)), 3) << slurp(log);
+  EXPECT_LT(since(t0), 5.0);  // not the 120 s give-up bound
+  EXPECT_EQ(server.requests(), 1);
+  const std::string out = slurp(log);
+  EXPECT_NE(out.find("drafting stopped early: every server refused the request's credentials: HTTP 401 from " +
+                     server.url() + ": Invalid API key (no API key was sent: name the variable that holds it with "
+                                    "--api-key-env; this server is not asked again)"),
+            std::string::npos)
+      << out;
+  // With a key named: the hint says which variable was refused.
+  fs::remove(log);
+  EXPECT_EQ(wait_exit(spawn_covlm(build_args(dbp, server.url(), {"--api-key-env", "COVLM_TEST_API_KEY"}), log, "wrong")), 3);
+  EXPECT_NE(slurp(log).find("(the key in $COVLM_TEST_API_KEY was refused: check it, or name another variable with "
+                            "--api-key-env"),
+            std::string::npos)
+      << slurp(log);
+}
+
+// --limit counts the items asked, not those waiting for their frame's L2.
+TEST(DraftingServers, LimitCountsTheItemsAskedNotThoseWaitingForTheirL2) {
+  const fs::path dbp = rule_db("servers-limit");
+  ModelServer server;
+  const fs::path log = dbp.parent_path() / "log.txt";
+  EXPECT_EQ(wait_exit(spawn_covlm(build_args(dbp, server.url(), {"--limit", "3"}, "L2,L3"), log)), 0) << slurp(log);
+  // Three items asked (a re-ask after a failed check is the same item again).
+  int first_attempts = 0;
+  for (const Seen& s : server.seen()) first_attempts += s.text.find("failed the annotation checks") == std::string::npos;
+  EXPECT_EQ(first_attempts, 3) << slurp(log);
+  EXPECT_NE(slurp(log).find("drafts: 3/3 items: 3 passed, 0 failed; requests: "), std::string::npos) << slurp(log);
+  db::WorkDb w(dbp);
+  EXPECT_EQ(count(w, "SELECT COUNT(*) FROM item_versions"), 3);
 }
 
 }  // namespace

@@ -15,6 +15,7 @@
 #include "db/eval_run_db.h"
 #include "eval/cdqa_eval.h"
 #include "eval/cp_eval.h"
+#include "eval/run/charts.h"
 #include "eval/run/eval_report.h"
 #include "eval/run/eval_run.h"
 #include "exports/release.h"
@@ -350,6 +351,118 @@ TEST(EvalRun, ReportPrintsBothTablesAndDrawsTheFigures) {
   const std::string refused = testing::run_covlm("eval report '" + release().string() + "' --out '" + out.string() + "'", &code);
   EXPECT_NE(code, 0);
   EXPECT_NE(refused.find("run.json"), std::string::npos) << refused;
+}
+
+// A server that refuses large bodies: the 413 names the option that shrinks them, the run
+// names each request by frame and condition, --image-budget makes the bodies fit (recorded in
+// run.json and the request key), and the report marks the incomplete run everywhere.
+TEST(EvalRun, ImageBudgetShrinksBodiesAServerRefusesAndTheReportMarksTheIncompleteRun) {
+  size_t small_max = 0;
+  {
+    ModelServer probe(perfect);
+    auto p = run_options(probe, "budget-probe", evalrun::Task::Cdqa);
+    p.limit = 1;
+    p.image_pixel_budget = 16384;
+    evalrun::run_model_eval(p);
+    for (const Seen& s : probe.seen()) small_max = std::max(small_max, s.body_bytes);
+  }
+  const size_t too_large = small_max + small_max / 2;
+  ModelServer server([too_large](const Seen& s) {
+    if (s.body_bytes <= too_large) return perfect(s);
+    Reply r;
+    r.status = 413;
+    r.body = R"({"error": {"message": "request entity too large"}})";
+    return r;
+  });
+  auto o = run_options(server, "budget-413", evalrun::Task::Cdqa);
+  o.limit = 2;
+  const fs::path log = o.out.parent_path() / "log.txt";
+  FILE* f = std::fopen(log.c_str(), "w");
+  o.log = f;
+  const auto r = evalrun::run_model_eval(o);
+  std::fclose(f);
+  ASSERT_GT(r.failed, 0);
+  EXPECT_LT(r.answered, r.requests);
+  const std::string out = testing::slurp(log);
+  EXPECT_NE(out.find("/valid: http_error: HTTP 413 from " + server.url() + ": request entity too large (the request body was "),
+            std::string::npos)
+      << out;
+  EXPECT_NE(out.find("bytes, mostly its images: a smaller --image-budget shrinks them)"), std::string::npos) << out;
+  EXPECT_NE(out.find(" failed (HTTP 413 "), std::string::npos) << out;
+
+  auto small = run_options(server, "budget-small", evalrun::Task::Cdqa);
+  small.limit = 2;
+  small.image_pixel_budget = 16384;
+  const auto s = evalrun::run_model_eval(small);
+  EXPECT_EQ(s.failed, 0);
+  EXPECT_EQ(s.answered, s.requests);
+  const json run = json::parse(testing::slurp(small.out / "run.json"));
+  EXPECT_EQ(run["image_pixel_budget"], 16384);
+  EXPECT_EQ(run["answered"]["answered"], s.requests);
+  // One run folder, one budget.
+  auto mixed = o;
+  mixed.image_pixel_budget = 16384;
+  mixed.log = nullptr;
+  EXPECT_THROW(evalrun::run_model_eval(mixed), std::runtime_error);
+
+  const fs::path rep = testing::temp_dir("eval-report-incomplete") / "report";
+  const evalrun::ReportFiles files = evalrun::write_report({o.out, small.out}, rep);
+  char share[64];
+  std::snprintf(share, sizeof share, "[incomplete: %.1f%% answered]",
+                100.0 * static_cast<double>(r.answered) / static_cast<double>(r.requests));
+  // The runs table, the main table and each per-condition table name it with its share.
+  size_t marks = 0;
+  for (size_t at = files.markdown.find(share); at != std::string::npos; at = files.markdown.find(share, at + 1)) ++marks;
+  EXPECT_GE(marks, 3u) << files.markdown;
+  const json j = json::parse(testing::slurp(rep / "report.json"));
+  EXPECT_EQ(j["runs"][0]["complete"], false);
+  EXPECT_EQ(j["runs"][1]["complete"], true);
+  EXPECT_NE(files.markdown.find("| 16384 |"), std::string::npos) << files.markdown;
+  // The legend wraps a long name; it never cuts one.
+  const std::string name = "served-qwen3-vl (a-run-folder-with-a-rather-long-name-2026-12-22) " + std::string(share);
+  const auto lines = evalrun::legend_lines(name);
+  EXPECT_GT(lines.size(), 1u);
+  std::string joined, bare;
+  for (const auto& l : lines) joined += l;
+  for (char c : name) if (c != ' ') bare += c;
+  std::erase(joined, ' ');
+  EXPECT_EQ(joined, bare);
+}
+
+// The run reads only the files its manifest lists, or says which differ; allowed, run.json
+// records their actual hashes.
+TEST(EvalRun, ModifiedReleaseFilesAreRefusedUnlessAllowedAndThenRecorded) {
+  ModelServer server(perfect);
+  const fs::path copy = testing::temp_dir("eval-run-modified-release") / "release";
+  fs::copy(release(), copy, fs::copy_options::recursive);
+  const std::string original = testing::slurp(copy / "cdqa_eval/prompts.jsonl");
+  {
+    std::ofstream out(copy / "cdqa_eval/prompts.jsonl", std::ios::app);
+    out << "\n";
+  }
+  auto o = run_options(server, "modified", evalrun::Task::Cdqa);
+  o.release = copy;
+  o.limit = 1;
+  try {
+    evalrun::run_model_eval(o);
+    ADD_FAILURE() << "a modified prompts file was not noticed";
+  } catch (const std::runtime_error& e) {
+    const std::string what = e.what();
+    EXPECT_NE(what.find("release file(s) the run reads differ from the manifest"), std::string::npos) << what;
+    EXPECT_NE(what.find((copy / "cdqa_eval/prompts.jsonl").string() + ": SHA-256 "), std::string::npos) << what;
+    EXPECT_NE(what.find("--allow-modified-release"), std::string::npos) << what;
+  }
+  EXPECT_EQ(server.requests(), 0);
+  EXPECT_FALSE(fs::exists(o.out));
+  o.allow_modified_release = true;
+  const auto r = evalrun::run_model_eval(o);
+  EXPECT_EQ(r.failed, 0);
+  const json run = json::parse(testing::slurp(o.out / "run.json"));
+  const json& m = run["release"]["modified_files"];
+  ASSERT_EQ(m.size(), 1u) << m;
+  EXPECT_EQ(m[0]["path"], "cdqa_eval/prompts.jsonl");
+  EXPECT_EQ(m[0]["sha256"], sha256_hex(original + "\n"));
+  EXPECT_EQ(m[0]["manifest_sha256"], sha256_hex(original));
 }
 
 }  // namespace

@@ -48,6 +48,7 @@ struct Seen {
   std::string user_agent;
   json params;         // the body without its messages
   std::vector<std::string> images;  // SHA-256 of each image's decoded bytes, in order
+  size_t body_bytes = 0;  // size of the whole request body
   int n = 0;           // 1-based arrival number
 };
 
@@ -58,6 +59,11 @@ struct Reply {
   std::string finish_reason = "stop";
   bool drop = false;  // close the connection without answering
   int delay_ms = 0;   // answer this much later
+  // A server that hangs: the status line and headers, then nothing for this long, then the
+  // connection closes; or a first piece of the body, then the same.
+  int stall_after_headers_ms = 0;
+  int stall_mid_body_ms = 0;
+  bool stream = false;  // the answer as server-sent events (text/event-stream), as a streaming server sends it
 };
 
 // An answer that passes every check (tests/loopback_answers.h).
@@ -82,6 +88,7 @@ class ModelServer {
     while (!server_.is_running()) std::this_thread::sleep_for(1ms);
   }
   ~ModelServer() {
+    stopping_ = true;  // a stalling handler wakes up and lets the pool shut down
     server_.stop();
     thread_.join();
   }
@@ -124,6 +131,7 @@ class ModelServer {
       s.params.erase("messages");
     }
     s.body_sha256 = sha256_hex(req.body);
+    s.body_bytes = req.body.size();
     Script script;
     {
       std::lock_guard<std::mutex> l(m_);
@@ -132,6 +140,19 @@ class ModelServer {
     }
     Reply r = script ? script(s) : Reply{};
     if (r.delay_ms > 0) std::this_thread::sleep_for(std::chrono::milliseconds(r.delay_ms));
+    if (r.stall_after_headers_ms > 0 || r.stall_mid_body_ms > 0) {
+      const bool headers_only = r.stall_after_headers_ms > 0;
+      const int ms = headers_only ? r.stall_after_headers_ms : r.stall_mid_body_ms;
+      const std::string piece = R"({"id":"x","object":"chat.completion","choices":[{"index":0,"message":{"content":")";
+      res.set_content_provider(piece.size() * 10, "application/json",
+                               [this, piece, headers_only, ms](size_t, size_t, httplib::DataSink& sink) {
+                                 if (!headers_only) sink.write(piece.data(), piece.size());
+                                 const auto until = std::chrono::steady_clock::now() + std::chrono::milliseconds(ms);
+                                 while (!stopping_ && std::chrono::steady_clock::now() < until) std::this_thread::sleep_for(5ms);
+                                 return false;
+                               });
+      return;
+    }
     if (r.drop) {
       // Promise a long body, send a piece, give up: the connection closes mid-response.
       const std::string piece = R"({"choices":[{"message":{"content":")";
@@ -152,6 +173,12 @@ class ModelServer {
                    .dump();
     }
     res.status = r.status;
+    if (r.stream) {
+      const json chunk = {{"id", "x"}, {"object", "chat.completion.chunk"}, {"model", "served-qwen3-vl"},
+                          {"choices", {{{"index", 0}, {"delta", {{"content", r.content}}}, {"finish_reason", r.finish_reason}}}}};
+      res.set_content("data: " + chunk.dump() + "\n\ndata: [DONE]\n\n", "text/event-stream");
+      return;
+    }
     res.set_content(r.body, "application/json");
   }
 
@@ -160,6 +187,7 @@ class ModelServer {
   int port_ = 0;
   std::thread thread_;
   std::atomic<int> n_{0}, model_lists_{0};
+  std::atomic<bool> stopping_{false};
   std::vector<std::string> served_{"Qwen/Qwen3-VL-32B-Instruct", "m"};
   mutable std::mutex m_;
   std::vector<Seen> seen_;

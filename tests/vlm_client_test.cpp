@@ -711,7 +711,7 @@ TEST(VlmClient, EveryEndpointFailingGivesUpWithinTheBoundAndSaysWhy) {
     EXPECT_EQ(r.status, ResultStatus::GaveUp);
     EXPECT_NE(r.error.find("no HTTP answer from " + dead.base_url()), std::string::npos) << r.error;
   }
-  EXPECT_NE(client.gave_up().find(dead.base_url() + ": no HTTP answer"), std::string::npos) << client.gave_up();
+  EXPECT_NE(client.gave_up().find("last errors: no HTTP answer from " + dead.base_url()), std::string::npos) << client.gave_up();
   // The breaker let one probe at a time through: far fewer attempts than requests x retries.
   EXPECT_LT(client.endpoint_stats()[0].attempts, 40);
   // Said once, not once per request; each retry states the wait it really had.

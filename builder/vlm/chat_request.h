@@ -31,6 +31,9 @@ struct Request {
   std::string schema_name = "draft";  // response_format.json_schema.name ([A-Za-z0-9_-]{1,64})
   std::optional<int> max_tokens;      // overrides ClientConfig::max_tokens
   std::optional<int64_t> seed;        // overrides ClientConfig::seed
+  // Requests that start with the same images share a key (affinity.h): they go to the server
+  // that already holds that prefix. Not part of the body. "" for none.
+  std::string affinity_key;
 };
 
 // The sampling parameters a request is sent with, after overrides; stored with every draft.

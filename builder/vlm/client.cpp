@@ -68,6 +68,7 @@ ClientConfig validated(ClientConfig c) {
   if (!std::isfinite(c.temperature) || c.temperature < 0) fail("temperature must be >= 0");
   if (!(c.cooldown_cap_s >= 0)) fail("cooldown_cap_s must be >= 0");
   if (!(c.give_up_after_s >= 0)) fail("give_up_after_s must be >= 0 (0: never)");
+  if (c.affinity_keys < 1) fail("affinity_keys must be >= 1");
   if (!c.extra_body.empty()) {
     const json extra = json::parse(c.extra_body, nullptr, false);
     if (!extra.is_object()) fail("extra body must be a JSON object, e.g. {\"repetition_penalty\": 1.05}");
@@ -138,6 +139,7 @@ struct VlmClient::Impl {
   ClientConfig config;
   std::string api_key;
   EndpointPool pool;
+  AffinityTable affinity;
   JitterRng rng;
   TransferOptions transfer_options;
   CURLM* multi = nullptr;
@@ -162,6 +164,7 @@ struct VlmClient::Impl {
       : config(validated(std::move(c))),
         api_key(read_api_key(config.api_key_env)),
         pool(config.base_urls, config.max_in_flight_per_endpoint),
+        affinity(config.base_urls.size(), config.affinity_keys),
         rng(config.backoff_seed) {
     transfer_options.connect_timeout_ms = to_ms(config.connect_timeout_s);
     transfer_options.total_timeout_ms = to_ms(config.total_timeout_s);
@@ -265,14 +268,19 @@ struct VlmClient::Impl {
     ++job.attempts;
     ++in_flight;
     pool.started(endpoint);
+    affinity.started(job.request.affinity_key, endpoint);
+  }
+
+  int pick_for(const Job& job, Clock::time_point now) const {
+    return pick_with_affinity(pool, config.prefix_affinity ? &affinity : nullptr, job.request.affinity_key,
+                              job.failures_here, now);
   }
 
   void start_ready(Clock::time_point now, std::vector<Result>& done) {
-    static const std::vector<uint16_t> kNoFailures;
     for (auto it = retry_ready.begin();
          it != retry_ready.end() && in_flight < config.max_in_flight;) {
       Job& job = *jobs.at(*it);
-      const int endpoint = pool.pick(job.failures_here, now);
+      const int endpoint = pick_for(job, now);
       if (endpoint < 0) {
         ++it;
         continue;
@@ -281,9 +289,9 @@ struct VlmClient::Impl {
       start(job, endpoint, now, done);
     }
     while (!fresh.empty() && in_flight < config.max_in_flight) {
-      const int endpoint = pool.pick(kNoFailures, now);
-      if (endpoint < 0) break;
       Job& job = *jobs.at(fresh.front());
+      const int endpoint = pick_for(job, now);
+      if (endpoint < 0) break;
       fresh.pop_front();
       start(job, endpoint, now, done);
     }
@@ -546,6 +554,14 @@ std::vector<EndpointStats> VlmClient::endpoint_stats() const {
   std::vector<EndpointStats> out;
   for (const auto& e : impl_->pool.endpoints())
     out.push_back({e.display, e.attempts, e.failures, e.in_flight});
+  return out;
+}
+
+std::vector<PrefixCounts> VlmClient::prefix_counts() const {
+  std::vector<PrefixCounts> out;
+  const auto& endpoints = impl_->pool.endpoints();
+  for (size_t i = 0; i < endpoints.size(); ++i)
+    out.push_back({endpoints[i].display, impl_->affinity.requests()[i], impl_->affinity.prefills()[i]});
   return out;
 }
 

@@ -12,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include "builder/vlm/affinity.h"
 #include "builder/vlm/chat_request.h"
 #include "builder/vlm/result.h"
 
@@ -45,6 +46,11 @@ struct ClientConfig {
   std::string extra_body;
   std::string user_agent;  // "" : covlm/<toolkit version>
   bool use_proxy_from_env = false;  // false: http_proxy & co. are ignored; the URL is the peer
+  // A request with an affinity key goes to the endpoint that last served the key while that one
+  // is healthy and has room (builder/vlm/affinity.h). Off for servers without prefix caching:
+  // the least-loaded endpoint always (the prefix report is kept either way).
+  bool prefix_affinity = true;
+  size_t affinity_keys = 4096;  // keys remembered, least recently used forgotten first
   // One line per failed attempt and per failed request (never the key); unset = silent.
   std::function<void(const std::string&)> log;
 };
@@ -95,6 +101,7 @@ class VlmClient {
   // nullopt while one of them is not failing.
   std::optional<double> failing_for_s() const;
   std::vector<EndpointStats> endpoint_stats() const;  // from the polling thread
+  std::vector<PrefixCounts> prefix_counts() const;    // the same, for requests with an affinity key
   const ClientConfig& config() const;
 
  private:

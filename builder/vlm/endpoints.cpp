@@ -49,12 +49,30 @@ int EndpointPool::capacity(const Endpoint& e, Clock::time_point now) const {
   return cap - e.in_flight;
 }
 
-int EndpointPool::pick(const std::vector<uint16_t>& failures_here, Clock::time_point now) const {
-  auto fails = [&](size_t i) { return failures_here.empty() ? 0 : int{failures_here[i]}; };
-  // Among endpoints not cooling down, the fewest failures of this request...
+namespace {
+int fails_at(const std::vector<uint16_t>& failures_here, size_t i) {
+  return failures_here.empty() ? 0 : int{failures_here[i]};
+}
+}  // namespace
+
+int EndpointPool::fewest_failures(const std::vector<uint16_t>& failures_here, Clock::time_point now) const {
   int fewest = std::numeric_limits<int>::max();
   for (size_t i = 0; i < endpoints_.size(); ++i)
-    if (now >= endpoints_[i].cooldown_until) fewest = std::min(fewest, fails(i));
+    if (now >= endpoints_[i].cooldown_until) fewest = std::min(fewest, fails_at(failures_here, i));
+  return fewest;
+}
+
+bool EndpointPool::can_take(int i, const std::vector<uint16_t>& failures_here, Clock::time_point now) const {
+  if (i < 0 || static_cast<size_t>(i) >= endpoints_.size()) return false;
+  const Endpoint& e = endpoints_[static_cast<size_t>(i)];
+  return e.consecutive_failures == 0 && capacity(e, now) > 0 &&
+         fails_at(failures_here, static_cast<size_t>(i)) == fewest_failures(failures_here, now);
+}
+
+int EndpointPool::pick(const std::vector<uint16_t>& failures_here, Clock::time_point now) const {
+  auto fails = [&](size_t i) { return fails_at(failures_here, i); };
+  // Among endpoints not cooling down, the fewest failures of this request...
+  const int fewest = fewest_failures(failures_here, now);
   // ...then the fewest in flight, then list order.
   int best = -1;
   for (size_t i = 0; i < endpoints_.size(); ++i) {

@@ -44,6 +44,9 @@ class EndpointPool {
   // The endpoint for the next attempt of a request that has failed `failures_here[i]` times at
   // endpoint i (empty: never failed), or -1 when it should wait.
   int pick(const std::vector<uint16_t>& failures_here, Clock::time_point now) const;
+  // Whether endpoint i could take that attempt now and is healthy: not cooling down, not on
+  // probation, room under its cap, and among the endpoints the request has failed least.
+  bool can_take(int i, const std::vector<uint16_t>& failures_here, Clock::time_point now) const;
   // The earliest end of a cool-down after `now`, if any endpoint is cooling down.
   std::optional<Clock::time_point> next_cooldown_end(Clock::time_point now) const;
 
@@ -65,6 +68,7 @@ class EndpointPool {
 
  private:
   int capacity(const Endpoint& e, Clock::time_point now) const;
+  int fewest_failures(const std::vector<uint16_t>& failures_here, Clock::time_point now) const;
 
   std::vector<Endpoint> endpoints_;
   int max_in_flight_each_;

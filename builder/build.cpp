@@ -20,6 +20,7 @@
 #include "builder/split.h"
 #include "builder/util/parallel.h"
 #include "builder/util/sha256.h"
+#include "builder/vlm/affinity.h"
 #include "covlm/version.h"
 #include "db/work_db.h"
 #include "db/writer_lock.h"
@@ -298,6 +299,8 @@ BuildReport run_build(const BuildOptions& o) {
         static_cast<long long>(r.passed), static_cast<long long>(r.kept_with_failures),
         static_cast<long long>(r.no_draft), static_cast<long long>(r.blocked), static_cast<long long>(r.requests_sent),
         static_cast<long long>(r.cache_hits), static_cast<long long>(r.reasks), r.image_encodings, r.seconds);
+    if (const std::string prefix = vlm::describe_prefix(r.prefix); !prefix.empty())
+      log(o.log, "stage drafts    %s\n", prefix.c_str());
   }
   if (has("checks")) {
     auto t0 = Clock::now();

@@ -62,6 +62,8 @@ int RunBuild(int argc, char** argv) {
       ->capture_default_str()->check(Finite(1, 4096));
   g->add_option("--max-in-flight-per-server", c.max_in_flight_per_endpoint, "requests in flight per server")
       ->capture_default_str()->check(Finite(1, 4096));
+  g->add_flag_callback("--no-prefix-affinity", [&c] { c.prefix_affinity = false; },
+                       "send each request to the least busy server, not to the one holding its frame's images");
   g->add_option("--connect-timeout", c.connect_timeout_s, "seconds")->capture_default_str()->check(Finite(0.001, 86400));
   g->add_option("--timeout", c.total_timeout_s, "seconds per attempt, connect to last byte")
       ->capture_default_str()->check(Finite(0.001, 86400));

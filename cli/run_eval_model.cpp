@@ -10,6 +10,7 @@
 #include "eval/answer_normalize.h"
 #include "eval/run/eval_report.h"
 #include "eval/run/eval_run.h"
+#include "builder/vlm/affinity.h"
 
 namespace covlm::cli {
 
@@ -38,6 +39,8 @@ int RunEvalModel(int argc, char** argv) {
       ->capture_default_str()->check(Finite(1, 4096));
   app.add_option("--max-in-flight-per-server", c.max_in_flight_per_endpoint, "requests in flight per server")
       ->check(Finite(1, 4096));
+  app.add_flag_callback("--no-prefix-affinity", [&c] { c.prefix_affinity = false; },
+                         "send each request to the least busy server, not to the one holding its first image");
   app.add_option("--timeout", c.total_timeout_s, "seconds per attempt")->capture_default_str()->check(Finite(0.001, 86400));
   app.add_option("--retries", c.max_retries, "retries for 429, 5xx and dropped connections")
       ->capture_default_str()->check(Finite(0, 1000));
@@ -63,6 +66,8 @@ int RunEvalModel(int argc, char** argv) {
                  task.c_str(), static_cast<long long>(r.requests), static_cast<long long>(r.stored),
                  static_cast<long long>(r.sent), static_cast<long long>(r.failed), static_cast<long long>(r.not_started),
                  r.source_images, r.images_sent_as_is, r.image_encodings, r.seconds);
+    if (const std::string prefix = vlm::describe_prefix(r.prefix); !prefix.empty())
+      std::fprintf(stderr, "eval run %s: %s\n", task.c_str(), prefix.c_str());
     std::fwrite(r.markdown.data(), 1, r.markdown.size(), stdout);
     if (!r.gave_up.empty()) {
       std::fprintf(stderr, "eval run: gave up (%s); rerun the same command to ask for the rest\n", r.gave_up.c_str());

@@ -237,8 +237,10 @@ class Drafter {
       return;
     }
     if (online_) start_client();
-    if (batch_)
+    if (batch_) {
       for (const auto& im : batch_->known_images()) cache_.add_known(im);
+      cache_.set_store(batch_->image_store());
+    }
 
     std::unique_ptr<ImagePrefetcher> prefetch;
     if (http_) {
@@ -274,6 +276,7 @@ class Drafter {
       progress_.set_status(server_status());
       progress_.add(0);  // a line every interval, also while waiting for a server
     }
+    if (client_) report_.prefix = client_->prefix_counts();
     if (gave_up()) {
       report_.gave_up = client_->gave_up();
       for (size_t i = next; i < todo.size(); ++i) report_.not_started += static_cast<int64_t>(todo[i].second.size());
@@ -407,9 +410,10 @@ class Drafter {
     const auto& im = job->fw->images;
     job->image_hashes = json::array({image_record(*im.ego), image_record(*im.road)});
     const std::vector<std::string> image_keys = {
-        im.ego->source_sha256 + "@" + std::to_string(im.ego->pixel_budget),
+        im.ego->source_sha256 + "@" + std::to_string(im.ego->pixel_budget) + vlm::encoder_key_suffix(),
         (im.road->source_kind == "blank" ? "blank:" + std::to_string(im.road->width) + "x" + std::to_string(im.road->height)
-                                         : im.road->source_sha256) + "@" + std::to_string(im.road->pixel_budget)};
+                                         : im.road->source_sha256) + "@" + std::to_string(im.road->pixel_budget) +
+            vlm::encoder_key_suffix()};
     const std::string caption2 = job->fw->ctx->frame.roadside_present
                                      ? in_.prompts.image_captions[1]
                                      : "Image 2: no roadside image is paired with this frame (blank).";
@@ -427,6 +431,8 @@ class Drafter {
                  vlm::text_part(caption2), vlm::image_part(vlm::data_url_of(im.road)), vlm::text_part(job->prompt)};
     req.schema_json = lp.schema.dump();
     req.schema_name = lp.schema_name;
+    // Every request of a frame starts with its two images: one server prefills them once.
+    req.affinity_key = image_keys[0] + "|" + image_keys[1];
     if (job->max_tokens > 0) req.max_tokens = job->max_tokens;
     if (batch_) {
       to_batch(std::move(job), req);

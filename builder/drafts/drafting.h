@@ -64,6 +64,7 @@ struct DraftReport {
   int64_t batch_pending = 0;     // batch mode: requests without an answer in the batch output (the next round)
   std::string gave_up;           // why the run stopped early ("" when it did not): each server's last error
   size_t image_encodings = 0;
+  std::vector<vlm::PrefixCounts> prefix;  // per server: requests, image prefills (the client's prefix report)
   double seconds = 0;
 };
 

@@ -281,6 +281,7 @@ class Runner {
     take_errors();
     rep_.not_started += static_cast<int64_t>(todo_.size() - std::min(todo_.size(), next_.load()));
     rep_.gave_up = client_->gave_up();
+    rep_.prefix = client_->prefix_counts();
     if (!rep_.gave_up.empty())
       progress_.note("eval run: stopped: " + rep_.gave_up + "; what arrived is stored, a rerun asks for the rest");
     rep_.image_encodings = cache_.encode_count();
@@ -353,6 +354,8 @@ class Runner {
       try {
         vlm::Request r;
         r.caller_id = std::to_string(ji);
+        // A frame's controls (CP) or conditions (CDQA) start with the same first image.
+        r.affinity_key = j.images.empty() ? "" : j.images.front().key;
         for (const auto& im : j.images) r.parts.push_back(vlm::image_part(vlm::data_url_of(get(im, j.budget))));
         r.parts.push_back(vlm::text_part(j.text));
         client_->submit(std::move(r), vlm::VlmClient::BuildBody::Now);  // the queue is bounded by target
@@ -483,7 +486,7 @@ RunReport run_model_eval(const RunOptions& o) {
     std::vector<std::string> keys;
     for (auto& im : j.images) {
       const std::string& sha = file_sha.at(im.path);
-      im.file_key = sha + "@" + std::to_string(j.budget);
+      im.file_key = sha + "@" + std::to_string(j.budget) + vlm::encoder_key_suffix();
       im.key = (im.blank_like ? "blank-like:" : "") + im.file_key;
       keys.push_back(im.key);
     }

@@ -61,6 +61,7 @@ struct RunReport {
   // fixed start (reading the release, hashing its files, opening the run) and its scoring.
   double asking_seconds = 0;
   std::vector<std::string> served_models;  // what the server said answered
+  std::vector<vlm::PrefixCounts> prefix;   // per server: requests, image prefills (the client's prefix report)
   nlohmann::json scores;     // the evaluator's JSON report
   std::string markdown;      // the evaluator's Markdown report
 };

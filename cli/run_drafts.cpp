@@ -66,6 +66,9 @@ int ExportBatch(int argc, char** argv) {
               static_cast<long long>(r.requests), static_cast<long long>(r.l2), static_cast<long long>(r.l3),
               static_cast<long long>(r.l4), r.shards.size(), o.out_dir.string().c_str(),
               static_cast<long long>(r.drafts.blocked), static_cast<long long>(r.drafts.drafted), r.seconds);
+  std::printf("export-batch: images: %zu encoded, %lld read from the encoded-image cache%s\n", r.drafts.image_encodings,
+              static_cast<long long>(r.images_from_store),
+              r.images_rewritten > 0 ? (" (" + std::to_string(r.images_rewritten) + " cache file(s) ignored and rewritten)").c_str() : "");
   if (r.requests == 0)
     std::printf(r.drafts.blocked == 0 ? "nothing left to ask: drafting is complete\n"
                                       : "nothing to ask, but items are blocked: see covlm stats\n");

@@ -4,6 +4,7 @@
 // against the loopback server giving the same answers.
 #include "builder/drafts/batch.h"
 #include "builder/drafts/batch_hooks.h"
+#include "builder/drafts/encoded_image_store.h"
 #include "db/drafts_db.h"
 #include "db/request_cache.h"
 #include "tests/model_server.h"
@@ -11,6 +12,7 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <regex>
 #include <map>
 #include <set>
 
@@ -87,6 +89,8 @@ int64_t run_engine(const fs::path& requests, const fs::path& output, Model& mode
     EXPECT_EQ(j["method"], "POST");
     EXPECT_EQ(j["url"], "/v1/chat/completions");
     const std::string id = j["custom_id"];
+    // What hosted batch APIs accept.
+    EXPECT_TRUE(std::regex_match(id, std::regex("^[A-Za-z0-9_-]{1,64}$"))) << id;
     const std::string head = "\"body\":";
     const size_t at = line.find(head);
     const std::string body = line.substr(at + head.size(), line.size() - at - head.size() - 1);
@@ -114,6 +118,13 @@ int64_t run_engine(const fs::path& requests, const fs::path& output, Model& mode
     out << o.dump() << "\n";
   }
   return n;
+}
+
+std::string line_of(const fs::path& file) {
+  std::ifstream in(file);
+  std::string line;
+  std::getline(in, line);
+  return line;
 }
 
 // The tables drafting writes, without timestamps and row ids.
@@ -191,6 +202,10 @@ TEST(BatchDrafting, RoundTripEndsInTheDatabaseOfTheOnlineRun) {
     EXPECT_EQ(manifest["counts"]["requests"], x.requests);
     ASSERT_EQ(manifest["requests"].size(), static_cast<size_t>(x.requests));
     if (x.requests == 0) break;
+    // The first round encodes the images; the later ones read them from the cache.
+    if (rounds == 0) EXPECT_EQ(x.images_from_store, 0);
+    else EXPECT_GT(x.images_from_store, 0);
+    EXPECT_EQ(x.images_rewritten, 0);
     if (rounds == 0) {
       EXPECT_GT(x.l2, 0);
       EXPECT_EQ(x.l3 + x.l4, 0) << "L3 and L4 wait for their frame's L2";
@@ -205,6 +220,20 @@ TEST(BatchDrafting, RoundTripEndsInTheDatabaseOfTheOnlineRun) {
       lines += run_engine(e.out_dir / s.file, out_dir / ("output-" + s.file), model, manifest);
     }
     EXPECT_EQ(lines, x.requests);
+    {
+      // A frame's lines are adjacent (its requests share the prefix of its two images).
+      std::set<std::string> done;
+      std::string current;
+      db::WorkDb w(dbp);
+      std::map<std::string, std::string> sample_of;
+      for (const auto& it : db::items(w.conn())) sample_of[it.item_id] = it.sample_id;
+      for (const auto& q : manifest["requests"]) {
+        const std::string sample = sample_of.at(q["item_id"].get<std::string>());
+        if (sample == current) continue;
+        EXPECT_TRUE(done.insert(sample).second) << sample << ": its lines are not adjacent";
+        current = sample;
+      }
+    }
     if (rounds == 0) {
       // A duplicate, an unknown id, a cut last line: reported, the rest accepted.
       std::ifstream first(out_dir / ("output-" + x.shards[0].file));
@@ -266,6 +295,116 @@ TEST(BatchDrafting, RoundTripEndsInTheDatabaseOfTheOnlineRun) {
   EXPECT_EQ(r.imported, 0);
   EXPECT_GT(r.already_imported, 0);
   expect_same(batch, snapshot(dbp));
+}
+
+// Output files of an export made before custom_ids were hashed (item#attempt#key#body_sha256)
+// still import; a hashed id no recorded manifest lists is reported, not guessed.
+TEST(BatchDrafting, OlderCustomIdsStillImportAndUnknownHashedIdsAreReported) {
+  const fs::path dbp = rule_db("batch-old-ids");
+  const fs::path dir = testing::temp_dir("batch-old-ids-files");
+  drafts::BatchExportOptions e;
+  e.drafts = batch_options(dbp);
+  e.drafts.layers = {covlm::Layer::L2};
+  e.drafts.limit = 4;
+  e.out_dir = dir / "round0";
+  const auto x = drafts::export_batch(e);
+  ASSERT_EQ(x.requests, 4);
+  const json manifest = json::parse(std::ifstream(x.manifest));
+  Model model;
+  fs::create_directories(dir / "out");
+  run_engine(e.out_dir / x.shards[0].file, dir / "out" / "new.jsonl", model, manifest);
+  // The same answers under the older ids, written by the manifest's fields.
+  std::map<std::string, std::string> older;
+  for (const auto& q : manifest["requests"])
+    older[q["custom_id"]] = drafts::batch_match_id(q["item_id"], q["attempt"], q["request_key"]) + "#" +
+                            q["body_sha256"].get<std::string>();
+  {
+    std::ifstream in(dir / "out" / "new.jsonl");
+    std::ofstream out(dir / "old.jsonl");
+    for (std::string line; std::getline(in, line);) {
+      json j = json::parse(line);
+      j["custom_id"] = older.at(j["custom_id"]);
+      out << j.dump() << "\n";
+    }
+    json stale = json::parse(line_of(dir / "out" / "new.jsonl"));
+    stale["custom_id"] = "covlm-000000000000000000000000000000000000000000000000";
+    out << stale.dump() << "\n";
+  }
+  drafts::BatchImportOptions im;
+  im.work_db = dbp;
+  im.inputs = {dir / "old.jsonl"};
+  im.log = nullptr;
+  const auto r = drafts::import_batch(im);
+  EXPECT_EQ(r.imported, 4);
+  EXPECT_EQ(r.unknown, 1);
+  ASSERT_EQ(r.problems.size(), 1u);
+  EXPECT_NE(r.problems[0].find("old.jsonl:5: custom_id 'covlm-0000"), std::string::npos) << r.problems[0];
+  EXPECT_NE(r.problems[0].find("no export manifest"), std::string::npos) << r.problems[0];
+  // The new ids of the same answers: already imported.
+  im.inputs = {dir / "out"};
+  const auto again = drafts::import_batch(im);
+  EXPECT_EQ(again.imported, again.answer_errors);
+  EXPECT_EQ(again.already_imported + again.imported, 4);
+  EXPECT_EQ(again.unknown, 0);
+}
+
+// The encoded-image cache: a second round reads what the first encoded, byte for byte; a file
+// cut short or from another encoder version is ignored, named once, and rewritten.
+TEST(BatchDrafting, EncodedImageCacheIsReusedAndABadFileIsRewritten) {
+  const fs::path dir = testing::temp_dir("encoded-image-store");
+  fs::path source;
+  for (const auto& e : fs::recursive_directory_iterator(tree_root()))
+    if (e.path().extension() == ".jpg") {
+      source = e.path();
+      break;
+    }
+  ASSERT_FALSE(source.empty());
+  char* text = nullptr;
+  size_t size = 0;
+  FILE* log = open_memstream(&text, &size);
+  drafts::EncodedImageStore store(dir / "work.db.encoded-images", log);
+  vlm::ImageCache::Image first;
+  {
+    vlm::ImageCache cache;
+    cache.set_store(&store);
+    first = cache.get_file(source, 64 * 1024);
+    EXPECT_EQ(cache.encode_count(), 1u);
+    EXPECT_EQ(cache.store_hits(), 0u);
+  }
+  auto again = [&] {
+    vlm::ImageCache cache;
+    cache.set_store(&store);
+    const auto im = cache.get_file(source, 64 * 1024);
+    EXPECT_EQ(im->data_url, first->data_url);
+    EXPECT_EQ(im->jpeg_sha256, first->jpeg_sha256);
+    EXPECT_EQ(im->width, first->width);
+    EXPECT_EQ(im->source_width, first->source_width);
+    return std::pair<size_t, size_t>{cache.encode_count(), cache.store_hits()};
+  };
+  EXPECT_EQ(again(), (std::pair<size_t, size_t>{0, 1}));
+  ASSERT_EQ(std::distance(fs::directory_iterator(store.dir()), fs::directory_iterator()), 1);
+  const fs::path file = fs::directory_iterator(store.dir())->path();
+  // Cut short: ignored, encoded again, rewritten; then read again.
+  fs::resize_file(file, fs::file_size(file) / 2);
+  EXPECT_EQ(again(), (std::pair<size_t, size_t>{1, 0}));
+  EXPECT_EQ(again(), (std::pair<size_t, size_t>{0, 1}));
+  // Another encoder version's file: the same.
+  {
+    std::string bytes = slurp(file);
+    const size_t at = bytes.find("\"encoder_version\":1");
+    ASSERT_NE(at, std::string::npos);
+    bytes.replace(at, 19, "\"encoder_version\":0");
+    std::ofstream(file, std::ios::binary | std::ios::trunc) << bytes;
+  }
+  EXPECT_EQ(again(), (std::pair<size_t, size_t>{1, 0}));
+  EXPECT_EQ(again(), (std::pair<size_t, size_t>{0, 1}));
+  EXPECT_EQ(store.ignored(), 2);
+  std::fclose(log);
+  const std::string said(text, size);
+  std::free(text);
+  EXPECT_NE(said.find(file.string() + ": cut short or damaged"), std::string::npos) << said;
+  EXPECT_NE(said.find(file.string() + ": made by encoder version 0, not 1"), std::string::npos) << said;
+  EXPECT_EQ(std::count(said.begin(), said.end(), '\n'), 2) << said;
 }
 
 TEST(BatchDrafting, BadInputIsReportedWithTheFileAndLine) {

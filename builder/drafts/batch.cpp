@@ -8,10 +8,12 @@
 #include <optional>
 #include <set>
 #include <stdexcept>
+#include <tuple>
 
 #include <nlohmann/json.hpp>
 
 #include "builder/drafts/batch_hooks.h"
+#include "builder/drafts/encoded_image_store.h"
 #include "builder/layers/layer.h"
 #include "builder/util/sha256.h"
 #include "builder/vlm/chat_reply.h"
@@ -28,8 +30,10 @@ std::string batch_match_id(const std::string& item_id, int attempt, const std::s
 }
 
 std::string batch_custom_id(const std::string& match_id, const std::string& body_sha256) {
-  return match_id + "#" + body_sha256;
+  return "covlm-" + sha256_hex(match_id + "#" + body_sha256).substr(0, 48);
 }
+
+bool is_hashed_custom_id(const std::string& custom_id) { return custom_id.find('#') == std::string::npos; }
 
 std::pair<std::string, std::string> split_custom_id(const std::string& custom_id) {
   size_t hashes = 0;
@@ -49,6 +53,9 @@ constexpr const char* kOptionsMeta = "batch_request_options";
 // The records of the images export-batch encoded (source hash, budget, size, JPEG hash), by
 // key: import-batch knows from them what was sent without decoding and encoding again.
 constexpr const char* kImagesMeta = "batch_image_records";
+// The manifests of every export (absolute paths, in order): import-batch matches a hashed
+// custom_id back to its request through their request lists.
+constexpr const char* kManifestsMeta = "batch_manifests";
 
 std::string image_key(const json& r) {
   return r.value("kind", "") == "blank"
@@ -91,9 +98,11 @@ std::string db_meta(const fs::path& work_db, const char* key) {
 
 class ShardWriter : public BatchHooks {
  public:
-  ShardWriter(fs::path dir, int64_t shard_size) : dir_(std::move(dir)), shard_size_(shard_size) {}
+  ShardWriter(fs::path dir, int64_t shard_size, vlm::EncodedStore* store)
+      : dir_(std::move(dir)), shard_size_(shard_size), store_(store) {}
 
   std::optional<vlm::Result> answer(const PendingRequest&) override { return std::nullopt; }
+  vlm::EncodedStore* image_store() override { return store_; }
 
   void pending(const PendingRequest& p) override {
     if (!out_.is_open()) open();
@@ -170,6 +179,7 @@ class ShardWriter : public BatchHooks {
 
   fs::path dir_;
   int64_t shard_size_;
+  vlm::EncodedStore* store_;
   std::ofstream out_;
   // Of the shard as it is written: reading 100 MB back per shard would double the I/O.
   std::unique_ptr<Sha256Stream> hash_;
@@ -338,6 +348,34 @@ std::vector<fs::path> input_files(const std::vector<fs::path>& inputs) {
   return out;
 }
 
+// custom_id -> (match id, body SHA-256) of every hashed custom_id in the manifests the work
+// database recorded. A manifest that is gone is named once in the log: its round's lines then
+// match nothing.
+std::map<std::string, std::pair<std::string, std::string>> manifest_requests(const fs::path& work_db, FILE* log) {
+  std::map<std::string, std::pair<std::string, std::string>> out;
+  const json paths = json::parse(db_meta(work_db, kManifestsMeta), nullptr, false);
+  if (!paths.is_array()) return out;
+  for (const auto& p : paths) {
+    if (!p.is_string()) continue;
+    const fs::path file = p.get<std::string>();
+    std::ifstream in(file, std::ios::binary);
+    const json m = in ? json::parse(in, nullptr, false) : json();
+    if (!m.is_object() || !m.contains("requests") || !m["requests"].is_array()) {
+      if (log)
+        std::fprintf(log, "import-batch: %s (an export's manifest, recorded in %s) is %s: the custom_ids of that round match nothing\n",
+                     file.string().c_str(), work_db.string().c_str(), in ? "not a manifest" : "gone");
+      continue;
+    }
+    for (const auto& r : m["requests"]) {
+      const std::string id = r.value("custom_id", "");
+      if (id.empty() || !is_hashed_custom_id(id)) continue;
+      out[id] = {batch_match_id(r.value("item_id", ""), r.value("attempt", 0), r.value("request_key", "")),
+                 r.value("body_sha256", "")};
+    }
+  }
+  return out;
+}
+
 void add_totals(DraftReport& to, const DraftReport& r) {
   to.items = std::max(to.items, r.items);
   to.drafted += r.drafted;
@@ -414,7 +452,10 @@ BatchExportReport export_batch(const BatchExportOptions& o) {
     db.set_meta(kOptionsMeta, options_json(d).dump());
     tx.commit();
   }
-  ShardWriter writer(stage, o.shard_size);
+  // Every round shows the images of the frames it asks about: the first encodes them, later
+  // ones read them back from beside the work database.
+  EncodedImageStore store(encoded_images_dir(d.work_db), d.log);
+  ShardWriter writer(stage, o.shard_size, &store);
   d.batch = &writer;
   BatchExportReport rep;
   rep.drafts = run_drafts(d);
@@ -424,11 +465,18 @@ BatchExportReport export_batch(const BatchExportOptions& o) {
     json images = json::parse(db.meta(kImagesMeta).value_or("{}"), nullptr, false);
     if (!images.is_object()) images = json::object();
     for (const auto& [k, v] : writer.images().items()) images[k] = v;
+    json manifests = json::parse(db.meta(kManifestsMeta).value_or("[]"), nullptr, false);
+    if (!manifests.is_array()) manifests = json::array();
+    const std::string manifest_path = (fs::absolute(o.out_dir) / "manifest.json").lexically_normal().string();
+    if (std::find(manifests.begin(), manifests.end(), manifest_path) == manifests.end()) manifests.push_back(manifest_path);
     db::Transaction tx(db.conn());
     db.set_meta(kImagesMeta, images.dump());
+    db.set_meta(kManifestsMeta, manifests.dump());
     tx.commit();
   }
   rep.shards = writer.shards();
+  rep.images_from_store = store.loaded();
+  rep.images_rewritten = store.ignored();
   rep.requests = writer.listed();
   rep.l2 = writer.count("L2");
   rep.l3 = writer.count("L3");
@@ -483,6 +531,8 @@ BatchImportReport import_batch(const BatchImportOptions& o) {
     if (o.log && static_cast<int>(rep.problems.size()) <= o.print_problems) std::fprintf(o.log, "import-batch: %s\n", what.c_str());
   };
   std::set<std::string> seen;  // custom_ids of this import: a second line for one is a duplicate
+  // Read when the first hashed custom_id comes (an import of older files never needs them).
+  std::optional<std::map<std::string, std::pair<std::string, std::string>>> by_custom_id;
   AnswerPool pool(sample_of_item);
   {
     db::WorkDb db(o.work_db);
@@ -552,7 +602,20 @@ BatchImportReport import_batch(const BatchImportOptions& o) {
         case LineKind::Answer:
           break;
       }
-      auto [match, body_sha] = split_custom_id(id);
+      std::string match, body_sha;
+      if (is_hashed_custom_id(id)) {
+        if (!by_custom_id) by_custom_id = manifest_requests(o.work_db, o.log);
+        const auto m = by_custom_id->find(id);
+        if (m == by_custom_id->end()) {
+          ++rep.unknown;
+          problem(where + ": custom_id '" + id + "' is in no export manifest recorded in " + o.work_db.string() +
+                  " (a round of another database, or its folder was removed)");
+          continue;
+        }
+        std::tie(match, body_sha) = m->second;
+      } else {
+        std::tie(match, body_sha) = split_custom_id(id);
+      }
       r.body_sha256 = body_sha;
       id = match;
       if (!seen.insert(id).second) {

@@ -35,6 +35,8 @@ struct BatchExportReport {
   int64_t requests = 0, l2 = 0, l3 = 0, l4 = 0;
   std::vector<BatchShard> shards;
   DraftReport drafts;  // the walk: cache replays, checks of replayed answers, blocked items
+  int64_t images_from_store = 0;  // read from the encoded-image cache (drafts.image_encodings: encoded now)
+  int64_t images_rewritten = 0;   // cache files ignored (cut short, another encoder version) and encoded again
   std::filesystem::path manifest;
   double seconds = 0;
 };

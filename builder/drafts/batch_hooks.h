@@ -12,6 +12,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "builder/vlm/image_cache.h"
 #include "builder/vlm/image_encoding.h"
 #include "builder/vlm/result.h"
 
@@ -30,10 +31,15 @@ struct PendingRequest {
 
 // The match id of a request: readable (item, attempt) and unique (the request key).
 std::string batch_match_id(const std::string& item_id, int attempt, const std::string& request_key);
-// A batch line's custom_id: the match id and the body's SHA-256 (the prompt hash the request
-// cache records, which import-batch then knows without encoding the images again).
+// A batch line's custom_id: "covlm-" and 48 hex digits of the SHA-256 of the match id and the
+// body's SHA-256, 54 characters of [A-Za-z0-9_-] (hosted batch APIs accept at most 64 of
+// those). The export's manifest lists each custom_id with its item, attempt, request key and
+// body SHA-256 (the prompt hash the request cache records, which import-batch then knows
+// without encoding the images again): import-batch matches a line back through it.
 std::string batch_custom_id(const std::string& match_id, const std::string& body_sha256);
-// The match id and body SHA-256 of a custom_id ("" for the hash when it has none).
+// Whether a custom_id is of that form (else the older one: match id '#' body SHA-256).
+bool is_hashed_custom_id(const std::string& custom_id);
+// The match id and body SHA-256 of an older custom_id ("" for the hash when it has none).
 std::pair<std::string, std::string> split_custom_id(const std::string& custom_id);
 
 class BatchHooks {
@@ -51,6 +57,8 @@ class BatchHooks {
   // Images known by their records (import-batch: those export-batch encoded), so the walk
   // need not encode them again; answers then carry body_sha256 from their custom_id.
   virtual std::vector<vlm::EncodedImage> known_images() const { return {}; }
+  // Encoded images kept across rounds (export-batch's on-disk cache); null: none.
+  virtual vlm::EncodedStore* image_store() { return nullptr; }
   // Whether pending() needs the request's body (export-batch does; import-batch only counts).
   virtual bool wants_bodies() const { return true; }
   // A request without an answer: the next round's work (body null unless wants_bodies()).

@@ -38,10 +38,18 @@ ImageCache::Image ImageCache::get_or_encode(const Key& key, Encode&& encode) {
 
 ImageCache::Image ImageCache::get_file(const std::filesystem::path& path, int64_t pixel_budget) {
   const std::string bytes = read_file_bytes(path);
-  return get_or_encode({sha256_hex(bytes), pixel_budget}, [&] {
+  const std::string sha = sha256_hex(bytes);
+  return get_or_encode({sha, pixel_budget}, [&] {
+    if (store_ != nullptr)
+      if (std::optional<EncodedImage> kept = store_->load(sha, pixel_budget)) {
+        std::lock_guard<std::mutex> lock(mutex_);
+        ++store_hits_;
+        return std::move(*kept);
+      }
     try {
       EncodedImage image = encode_image_bytes(bytes, pixel_budget);
       image.source_kind = "file";
+      if (store_ != nullptr) store_->save(image);
       return image;
     } catch (const std::runtime_error& e) {
       throw std::runtime_error(path.string() + ": " + e.what());
@@ -74,7 +82,12 @@ void ImageCache::add_known(const EncodedImage& record) {
 
 size_t ImageCache::encode_count() const {
   std::lock_guard<std::mutex> lock(mutex_);
-  return encodes_;
+  return encodes_ - store_hits_;
+}
+
+size_t ImageCache::store_hits() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return store_hits_;
 }
 
 size_t ImageCache::size() const {

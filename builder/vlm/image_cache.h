@@ -9,6 +9,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <optional>
 #include <string>
 #include <string_view>
 #include <utility>
@@ -16,6 +17,16 @@
 #include "builder/vlm/image_encoding.h"
 
 namespace covlm::vlm {
+
+// Encoded images kept across runs (export-batch's on-disk cache, builder/drafts/
+// encoded_image_store.h): asked before a file is decoded, told of every file encoded.
+class EncodedStore {
+ public:
+  virtual ~EncodedStore() = default;
+  // The image of that source and budget as this encoder version made it; nullopt when none.
+  virtual std::optional<EncodedImage> load(const std::string& source_sha256, int64_t pixel_budget) = 0;
+  virtual void save(const EncodedImage& image) = 0;
+};
 
 class ImageCache {
  public:
@@ -36,7 +47,12 @@ class ImageCache {
   // what was sent (import-batch). Never released.
   void add_known(const EncodedImage& record);
 
-  size_t encode_count() const;  // encodings performed (a cache hit does not count)
+  // Files are looked up in `store` before they are decoded, and saved to it once encoded
+  // (null: none). Set before the first get.
+  void set_store(EncodedStore* store) { store_ = store; }
+
+  size_t encode_count() const;  // encodings performed (a cache or store hit does not count)
+  size_t store_hits() const;    // files taken from the store instead
   size_t size() const;          // entries held
 
  private:
@@ -47,7 +63,8 @@ class ImageCache {
   mutable std::mutex mutex_;
   std::map<Key, std::shared_future<Image>> entries_;
   std::map<Key, Image> known_;
-  size_t encodes_ = 0;
+  size_t encodes_ = 0, store_hits_ = 0;
+  EncodedStore* store_ = nullptr;
 };
 
 }  // namespace covlm::vlm

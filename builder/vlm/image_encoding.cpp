@@ -34,9 +34,7 @@ EncodedImage finish(const cv::Mat& pixels, EncodedImage info) {
   info.width = pixels.cols;
   info.height = pixels.rows;
   info.jpeg_quality = kJpegQuality;
-  info.jpeg_sha256 = sha256_hex(bytes);
-  info.jpeg_size = jpeg.size();
-  info.data_url = base64_encode(bytes, kPrefix);
+  set_jpeg(info, bytes);
   return info;
 }
 
@@ -49,6 +47,14 @@ int decode_flag(int scale) {
   }
 }
 }  // namespace
+
+std::string encoder_key_suffix(int version) { return version == 1 ? "" : "~enc" + std::to_string(version); }
+
+void set_jpeg(EncodedImage& image, std::string_view jpeg_bytes) {
+  image.jpeg_sha256 = sha256_hex(jpeg_bytes);
+  image.jpeg_size = jpeg_bytes.size();
+  image.data_url = base64_encode(jpeg_bytes, kPrefix);
+}
 
 int jpeg_decode_scale(int width, int height, PixelSize target) {
   for (int k : {8, 4, 2})

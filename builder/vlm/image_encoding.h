@@ -14,6 +14,15 @@ namespace covlm::vlm {
 
 constexpr int kVisualGrid = 32;   // Qwen3-VL: 16-pixel patches merged 2x2 into one token
 constexpr int kJpegQuality = 90;  // fixed, so an image's encoding depends on the budget alone
+// The encoder's version: raised whenever a step that changes the bytes sent changes (the resize
+// rule, the interpolation, the decode scale, the JPEG quality or library). Encoded images kept
+// on disk carry it, and request keys name it (encoder_key_suffix), so an encoder change never
+// reuses an old image or an old answer.
+constexpr int kImageEncoderVersion = 1;
+
+// What a request key appends to an image's key to name the encoder: "" for version 1 (every
+// key made before the version was named is a version-1 key), "~encN" for version N after it.
+std::string encoder_key_suffix(int version = kImageEncoderVersion);
 
 struct PixelSize {
   int width = 0;
@@ -63,6 +72,9 @@ EncodedImage encode_image_file(const std::filesystem::path& path, int64_t pixel_
 // A black JPEG of exactly width x height: the "blank roadside" control, sized like the image
 // it replaces (pass that image's encoded width and height).
 EncodedImage encode_blank_image(int width, int height);
+
+// Sets jpeg_sha256, jpeg_size and data_url from the JPEG bytes sent (an image kept on disk).
+void set_jpeg(EncodedImage& image, std::string_view jpeg_bytes);
 
 // The data URL as a string pointer that shares ownership of the image (no copy), for
 // ContentPart image parts.

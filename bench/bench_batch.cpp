@@ -15,10 +15,12 @@
 
 #include <CLI/CLI.hpp>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <regex>
 #include <nlohmann/json.hpp>
 
 namespace {
@@ -95,7 +97,10 @@ int main(int argc, char** argv) {
       o.drafts.log = nullptr;
       o.out_dir = out;
       o.shard_size = shard_size;
-      return covlm::drafts::export_batch(o).requests > 0 ? 0 : 10;
+      const covlm::drafts::BatchExportReport r = covlm::drafts::export_batch(o);
+      std::printf("round %d export: images: %zu encoded, %lld read from the encoded-image cache\n", round,
+                  r.drafts.image_encodings, static_cast<long long>(r.images_from_store));
+      return r.requests > 0 ? 0 : 10;
     });
     if (e.exit_code != 0 && e.exit_code != 10) {
       std::fprintf(stderr, "export failed (exit %d)\n", e.exit_code);
@@ -110,6 +115,20 @@ int main(int argc, char** argv) {
                 static_cast<long long>(manifest["counts"]["L3"].get<int64_t>()),
                 static_cast<long long>(manifest["counts"]["L4"].get<int64_t>()), manifest["shards"].size(),
                 static_cast<double>(bytes) / 1048576.0, e.seconds, e.peak_mib);
+    {
+      // What hosted batch APIs accept as a custom_id.
+      const std::regex allowed("^[A-Za-z0-9_-]{1,64}$");
+      int64_t ok = 0;
+      size_t longest = 0;
+      for (const auto& q : manifest["requests"]) {
+        const std::string id = q["custom_id"];
+        ok += std::regex_match(id, allowed);
+        longest = std::max(longest, id.size());
+      }
+      std::printf("round %d custom_ids: %lld of %lld match ^[A-Za-z0-9_-]{1,64}$ (longest %zu); %.2f ms export per request\n",
+                  round, static_cast<long long>(ok), static_cast<long long>(manifest["requests"].size()), longest,
+                  requests > 0 ? 1000.0 * e.seconds / static_cast<double>(requests) : 0.0);
+    }
     export_s += e.seconds;
     export_peak = std::max(export_peak, e.peak_mib);
     if (requests == 0) {

@@ -8,12 +8,19 @@
 // The model answers in the form each question asks (tests/loopback_answers.h), so re-asks come
 // from rule-computed answers it gets wrong first and from the malformed answers.
 //
+// With --endpoints N there are N servers, each with a simulated prefix cache
+// (tests/loopback_prefix_cache.h: --prefix-cache-keys prefixes, --cold-prefill-ms more for one
+// it does not hold); the prefix line gives the image prefills per frame as the client counts
+// them and as the servers do, and the warm share (--no-affinity: the least-busy choice alone).
+//
 //   ./build/bench_drafts --work sample/work.db --spd sample/V2X-Seq-SPD
+//   ./build/bench_drafts --work sample/work.db --spd sample/V2X-Seq-SPD --endpoints 4 --fault-pct 0
 // The work database is copied; the original is not touched.
 #include "builder/drafts/drafting.h"
 #include "db/work_db.h"
 #include "tests/loopback_answers.h"
 #include "tests/loopback_listen.h"
+#include "tests/loopback_prefix_cache.h"
 
 #include <CLI/CLI.hpp>
 #include <httplib.h>
@@ -22,6 +29,8 @@
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
+#include <memory>
+#include <vector>
 #include <nlohmann/json.hpp>
 #include <regex>
 #include <thread>
@@ -43,7 +52,8 @@ bool picked(int64_t n, double pct, uint64_t salt) {
 int main(int argc, char** argv) {
   CLI::App app{"Drafting over HTTP against a loopback model server"};
   fs::path work, spd;
-  int delay_ms = 200, in_flight = 32;
+  int delay_ms = 200, in_flight = 32, n_endpoints = 1, cache_keys = 64, cold_ms = 100;
+  bool no_affinity = false;
   int64_t budget = 262144;
   double malformed_pct = 5, fault_pct = 5, give_up_after = 20;
   app.add_option("--work", work, "a work database with the rule stages built")->required()->check(CLI::ExistingFile);
@@ -54,6 +64,11 @@ int main(int argc, char** argv) {
   app.add_option("--malformed-pct", malformed_pct, "answers that are not JSON, percent")->capture_default_str();
   app.add_option("--fault-pct", fault_pct, "answers that are a 503 or a dropped connection, percent")->capture_default_str();
   app.add_option("--give-up-after", give_up_after, "seconds, for the closed-port run")->capture_default_str();
+  app.add_option("--endpoints", n_endpoints, "loopback servers")->capture_default_str()->check(CLI::Range(1, 64));
+  app.add_option("--prefix-cache-keys", cache_keys, "prefixes each server's simulated cache holds")
+      ->capture_default_str()->check(CLI::Range(1, 1 << 20));
+  app.add_option("--cold-prefill-ms", cold_ms, "extra server time for a prefix not in its cache")->capture_default_str();
+  app.add_flag("--no-affinity", no_affinity, "send each request to the least busy server (the client's prefix_affinity off)");
   CLI11_PARSE(app, argc, argv);
 
   const fs::path copy = fs::temp_directory_path() / ("covlm-bench-drafts-" + std::to_string(getpid()) + ".db");
@@ -63,57 +78,73 @@ int main(int argc, char** argv) {
     w.conn().exec("DELETE FROM item_versions; DELETE FROM draft_attempts; DELETE FROM request_cache;");
   }
 
-  httplib::Server server;
-  server.new_task_queue = [] { return new httplib::ThreadPool(96); };
-  server.set_tcp_nodelay(true);
+  // --endpoints servers, each with its own simulated prefix cache; the fault and malformed
+  // shares are picked by the arrival number over all of them.
   std::atomic<int64_t> answered{0}, arrivals{0}, malformed{0}, faults{0};
-  server.Post("/v1/chat/completions", [&](const httplib::Request& req, httplib::Response& res) {
-    const int64_t n = arrivals++;
-    std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms));
-    if (picked(n, fault_pct, 1)) {
-      ++faults;
-      if (n % 2 == 0) {
-        res.status = 503;
-        res.set_content(R"({"object":"error","message":"engine overloaded","code":503})", "application/json");
-      } else {
-        // Promise a long body, send a piece, give up: the connection closes mid-response.
-        res.set_content_provider(1000, "application/json", [](size_t, size_t, httplib::DataSink& sink) {
-          sink.write("{\"choices\":[", 12);
-          return false;
-        });
+  struct Endpoint {
+    httplib::Server server;
+    covlm::testing::PrefixCacheSim cache;
+    std::thread thread;
+    int port = 0;
+    Endpoint(size_t keys, int cold_ms) : cache(keys, cold_ms) {}
+  };
+  std::vector<std::unique_ptr<Endpoint>> endpoints;
+  for (int e = 0; e < n_endpoints; ++e) {
+    endpoints.push_back(std::make_unique<Endpoint>(static_cast<size_t>(cache_keys), cold_ms));
+    Endpoint& ep = *endpoints.back();
+    httplib::Server& server = ep.server;
+    server.new_task_queue = [] { return new httplib::ThreadPool(96); };
+    server.set_tcp_nodelay(true);
+    server.Post("/v1/chat/completions", [&, sim = &ep.cache](const httplib::Request& req, httplib::Response& res) {
+      const int64_t n = arrivals++;
+      std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms + sim->arrive(req.body)));
+      if (picked(n, fault_pct, 1)) {
+        ++faults;
+        if (n % 2 == 0) {
+          res.status = 503;
+          res.set_content(R"({"object":"error","message":"engine overloaded","code":503})", "application/json");
+        } else {
+          // Promise a long body, send a piece, give up: the connection closes mid-response.
+          res.set_content_provider(1000, "application/json", [](size_t, size_t, httplib::DataSink& sink) {
+            sink.write("{\"choices\":[", 12);
+            return false;
+          });
+        }
+        return;
       }
-      return;
-    }
-    const json body = json::parse(req.body);
-    std::string text;
-    for (const auto& p : body["messages"][0]["content"])
-      if (p.value("type", "") == "text") text += p.value("text", "") + "\n";
-    std::string content = covlm::testing::loopback_answer(body["response_format"]["json_schema"].value("name", ""), text);
-    if (picked(n, malformed_pct, 2)) {
-      ++malformed;
-      content = "Sure! " + content.substr(0, content.size() / 2);
-    }
-    res.set_content(json{{"model", "loopback-qwen3-vl"},
-                         {"choices", {{{"index", 0}, {"message", {{"role", "assistant"}, {"content", content}}},
-                                       {"finish_reason", "stop"}}}},
-                         {"usage", {{"prompt_tokens", 1000}, {"completion_tokens", 80}}}}
-                        .dump(),
-                    "application/json; charset=utf-8");
-    ++answered;
-  });
-  server.Get("/v1/models", [](const httplib::Request&, httplib::Response& res) {
-    res.set_content(R"({"object":"list","data":[{"id":"Qwen/Qwen3-VL-32B-Instruct","object":"model"}]})", "application/json");
-  });
-  const int port = covlm::testing::bind_loopback(server);
-  if (port <= 0) throw std::runtime_error("cannot listen on 127.0.0.1");
-  std::thread t([&] { server.listen_after_bind(); });
-  while (!server.is_running()) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+      const json body = json::parse(req.body);
+      std::string text;
+      for (const auto& p : body["messages"][0]["content"])
+        if (p.value("type", "") == "text") text += p.value("text", "") + "\n";
+      std::string content = covlm::testing::loopback_answer(body["response_format"]["json_schema"].value("name", ""), text);
+      if (picked(n, malformed_pct, 2)) {
+        ++malformed;
+        content = "Sure! " + content.substr(0, content.size() / 2);
+      }
+      res.set_content(json{{"model", "loopback-qwen3-vl"},
+                           {"choices", {{{"index", 0}, {"message", {{"role", "assistant"}, {"content", content}}},
+                                         {"finish_reason", "stop"}}}},
+                           {"usage", {{"prompt_tokens", 1000}, {"completion_tokens", 80}}}}
+                          .dump(),
+                      "application/json; charset=utf-8");
+      ++answered;
+    });
+    server.Get("/v1/models", [](const httplib::Request&, httplib::Response& res) {
+      res.set_content(R"({"object":"list","data":[{"id":"Qwen/Qwen3-VL-32B-Instruct","object":"model"}]})", "application/json");
+    });
+    ep.port = covlm::testing::bind_loopback(server);
+    if (ep.port <= 0) throw std::runtime_error("cannot listen on 127.0.0.1");
+    ep.thread = std::thread([&server] { server.listen_after_bind(); });
+    while (!server.is_running()) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  }
 
   covlm::DraftOptions o;
   o.spd_root = spd;
   o.work_db = copy;
   o.drafter = "http";
-  o.client.base_urls = {"http://127.0.0.1:" + std::to_string(port)};
+  o.client.base_urls.clear();
+  for (const auto& ep : endpoints) o.client.base_urls.push_back("http://127.0.0.1:" + std::to_string(ep->port));
+  o.client.prefix_affinity = !no_affinity;
   o.client.model = "Qwen/Qwen3-VL-32B-Instruct";
   o.client.max_in_flight = in_flight;
   o.client.backoff_base_s = 0.05;  // the faults are one-offs: retry soon
@@ -135,6 +166,25 @@ int main(int argc, char** argv) {
               malformed_pct, fault_pct, static_cast<long long>(arrivals.load()), static_cast<long long>(malformed.load()),
               static_cast<long long>(faults.load()), static_cast<long long>(a.no_draft), arrival_rps,
               100.0 * arrival_rps / ideal);
+  // Prefills per frame: the client's count (affinity keys first seen on a server) and the
+  // servers' (prefixes not in their simulated caches).
+  {
+    const auto frames = static_cast<double>(covlm::db::WorkDb(copy).frames().size());
+    int64_t prefills = 0, sim_requests = 0, sim_prefills = 0;
+    for (const auto& p : a.prefix) prefills += p.prefills;
+    for (const auto& ep : endpoints) {
+      sim_requests += ep->cache.requests();
+      sim_prefills += ep->cache.prefills();
+    }
+    std::printf("drafts  prefix  endpoints=%d  affinity=%s  frames=%.0f  cache_keys=%d  cold_prefill_ms=%d  "
+                "prefills=%lld  prefills_per_frame=%.2f  warm=%.1f%%  server_prefills=%lld  server_prefills_per_frame=%.2f  "
+                "server_warm=%.1f%%\n",
+                n_endpoints, no_affinity ? "off" : "on", frames, cache_keys, cold_ms, static_cast<long long>(prefills),
+                frames > 0 ? static_cast<double>(prefills) / frames : 0.0, 100.0 * covlm::vlm::warm_share(a.prefix),
+                static_cast<long long>(sim_prefills), frames > 0 ? static_cast<double>(sim_prefills) / frames : 0.0,
+                sim_requests > 0 ? 100.0 * static_cast<double>(sim_requests - sim_prefills) / static_cast<double>(sim_requests) : 0.0);
+    std::printf("%s\n", covlm::vlm::describe_prefix(a.prefix).c_str());
+  }
   {
     covlm::db::WorkDb w(copy);
     w.conn().exec("DELETE FROM item_versions; DELETE FROM draft_attempts;");
@@ -144,8 +194,10 @@ int main(int argc, char** argv) {
   std::printf("drafts  replay  drafted=%lld  cache_hits=%lld  requests=%lld  server_answers=%lld  seconds=%.2f\n",
               static_cast<long long>(b.drafted), static_cast<long long>(b.cache_hits),
               static_cast<long long>(b.requests_sent), static_cast<long long>(answered - before), b.seconds);
-  server.stop();
-  t.join();
+  for (auto& ep : endpoints) {
+    ep->server.stop();
+    ep->thread.join();
+  }
 
   // A port nothing listens on, default retry settings: how long until the run gives up.
   {

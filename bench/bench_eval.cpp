@@ -13,6 +13,7 @@
 #include "builder/vlm/base64.h"
 #include "tests/loopback_eval_model.h"
 #include "tests/loopback_listen.h"
+#include "tests/loopback_prefix_cache.h"
 
 #include <CLI/CLI.hpp>
 #include <httplib.h>
@@ -23,6 +24,8 @@
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
+#include <memory>
+#include <vector>
 #include <nlohmann/json.hpp>
 #include <thread>
 
@@ -33,8 +36,9 @@ using Clock = std::chrono::steady_clock;
 
 class LoopbackModel {
  public:
-  LoopbackModel(const covlm::testing::EvalOracle& oracle, int delay_ms, int port, double garbage_pct, std::string name)
-      : oracle_(oracle), delay_ms_(delay_ms), garbage_pct_(garbage_pct), name_(std::move(name)) {
+  LoopbackModel(const covlm::testing::EvalOracle& oracle, int delay_ms, int port, double garbage_pct, std::string name,
+                size_t cache_keys = 64, int cold_ms = 0)
+      : oracle_(oracle), delay_ms_(delay_ms), garbage_pct_(garbage_pct), name_(std::move(name)), cache_(cache_keys, cold_ms) {
     server_.new_task_queue = [] { return new httplib::ThreadPool(96); };
     server_.set_tcp_nodelay(true);
     server_.Get("/v1/models", [this](const httplib::Request&, httplib::Response& res) {
@@ -87,8 +91,9 @@ class LoopbackModel {
         garbage = static_cast<double>(std::stoul(h.substr(0, 4), nullptr, 16) % 10000) < garbage_pct_ * 100;
       }
       const std::string content = garbage ? "I cannot tell from these images." : oracle_.answer(text, [&] { return image_sha(0); });
-      // The answer takes delay_ms from arrival, whatever the decoding above cost.
-      std::this_thread::sleep_until(t0 + std::chrono::milliseconds(delay_ms_));
+      // The answer takes delay_ms from arrival (and a prefill's cost when the prefix is not in
+      // the simulated cache), whatever the decoding above cost.
+      std::this_thread::sleep_until(t0 + std::chrono::milliseconds(delay_ms_ + cache_.arrive(request_body)));
       res.set_content(json{{"id", "x"},
                            {"object", "chat.completion"},
                            {"model", name_},
@@ -112,12 +117,14 @@ class LoopbackModel {
   }
   std::string url() const { return "http://127.0.0.1:" + std::to_string(port_); }
   int requests() const { return requests_; }
+  const covlm::testing::PrefixCacheSim& cache() const { return cache_; }
 
  private:
   const covlm::testing::EvalOracle& oracle_;
   int delay_ms_;
   double garbage_pct_;
   std::string name_;
+  covlm::testing::PrefixCacheSim cache_;
   httplib::Server server_;
   int port_ = 0;
   std::thread thread_;
@@ -129,7 +136,8 @@ class LoopbackModel {
 int main(int argc, char** argv) {
   CLI::App app{"covlm eval run against a loopback model"};
   fs::path release, spd, keep;
-  int delay_ms = 200, in_flight = 32, serve = 0, encode_threads = 0;
+  int delay_ms = 200, in_flight = 32, serve = 0, encode_threads = 0, n_endpoints = 1, cache_keys = 64, cold_ms = 0;
+  bool no_affinity = false;
   double garbage_pct = 0;
   std::string served_name = "loopback-perfect";
   app.add_option("--release", release, "a release (covlm export)")->required()->check(CLI::ExistingDirectory);
@@ -141,10 +149,20 @@ int main(int argc, char** argv) {
   app.add_option("--serve", serve, "only play the model on this port until killed");
   app.add_option("--garbage-pct", garbage_pct, "with --serve: answer this share of the prompts with garbage");
   app.add_option("--name", served_name, "with --serve: the model name served")->capture_default_str();
+  app.add_option("--endpoints", n_endpoints, "loopback servers")->capture_default_str()->check(CLI::Range(1, 64));
+  app.add_option("--prefix-cache-keys", cache_keys, "prefixes each server's simulated cache holds")
+      ->capture_default_str()->check(CLI::Range(1, 1 << 20));
+  app.add_option("--cold-prefill-ms", cold_ms, "extra server time for a prefix not in its cache")->capture_default_str();
+  app.add_flag("--no-affinity", no_affinity, "send each request to the least busy server (the client's prefix_affinity off)");
   CLI11_PARSE(app, argc, argv);
   try {
     const covlm::testing::EvalOracle oracle(release, spd);
-    LoopbackModel model(oracle, delay_ms, serve, serve > 0 ? garbage_pct : 0.0, serve > 0 ? served_name : "loopback-perfect");
+    LoopbackModel model(oracle, delay_ms, serve, serve > 0 ? garbage_pct : 0.0, serve > 0 ? served_name : "loopback-perfect",
+                        static_cast<size_t>(cache_keys), cold_ms);
+    std::vector<std::unique_ptr<LoopbackModel>> more;  // --endpoints beyond the first
+    for (int e = 1; e < n_endpoints && serve == 0; ++e)
+      more.push_back(std::make_unique<LoopbackModel>(oracle, delay_ms, 0, 0.0, "loopback-perfect",
+                                                     static_cast<size_t>(cache_keys), cold_ms));
     if (serve > 0) {
       std::printf("loopback model %s on %s (%d ms per answer, %.0f %% garbage); Ctrl-C stops it\n", served_name.c_str(),
                   model.url().c_str(), delay_ms, garbage_pct);
@@ -161,6 +179,8 @@ int main(int argc, char** argv) {
       o.out = root / name;
       fs::remove_all(o.out);
       o.client.base_urls = {model.url()};
+      for (const auto& m : more) o.client.base_urls.push_back(m->url());
+      o.client.prefix_affinity = !no_affinity;
       o.client.model = "loopback-perfect";
       o.client.max_in_flight = in_flight;
       o.client.total_timeout_s = 60;
@@ -173,6 +193,15 @@ int main(int argc, char** argv) {
     for (const auto task : {covlm::evalrun::Task::Cdqa, covlm::evalrun::Task::Cp}) {
       const std::string name = covlm::evalrun::task_name(task);
       const auto o = options(task, name);
+      auto server_counts = [&] {
+        std::pair<int64_t, int64_t> c{model.cache().requests(), model.cache().prefills()};
+        for (const auto& m : more) {
+          c.first += m->cache().requests();
+          c.second += m->cache().prefills();
+        }
+        return c;
+      };
+      const auto sim0 = server_counts();
       const auto t0 = Clock::now();
       const auto r = covlm::evalrun::run_model_eval(o);
       if (task == covlm::evalrun::Task::Cdqa) cdqa_requests = r.requests;
@@ -191,6 +220,22 @@ int main(int argc, char** argv) {
                   r.source_images ? static_cast<double>(r.images_sent_as_is + r.image_encodings) /
                                         static_cast<double>(r.source_images)
                                   : 0.0);
+      // Prefills per frame (a frame's requests share its first image): as the client counts
+      // them and as the servers' simulated caches do.
+      {
+        const auto sim = server_counts();
+        const int64_t sim_requests = sim.first - sim0.first, sim_prefills = sim.second - sim0.second;
+        int64_t prefills = 0;
+        for (const auto& p : r.prefix) prefills += p.prefills;
+        const double frames = static_cast<double>(r.sent) / 4.0;  // four conditions or controls per frame
+        std::printf("%s: prefix: endpoints=%d affinity=%s cold_prefill_ms=%d: %lld prefills, %.2f per frame, %.1f %% warm; "
+                    "servers: %lld prefills, %.2f per frame, %.1f %% warm\n",
+                    name.c_str(), n_endpoints, no_affinity ? "off" : "on", cold_ms, static_cast<long long>(prefills),
+                    frames > 0 ? static_cast<double>(prefills) / frames : 0.0, 100.0 * covlm::vlm::warm_share(r.prefix),
+                    static_cast<long long>(sim_prefills), frames > 0 ? static_cast<double>(sim_prefills) / frames : 0.0,
+                    sim_requests > 0 ? 100.0 * static_cast<double>(sim_requests - sim_prefills) / static_cast<double>(sim_requests)
+                                     : 0.0);
+      }
       const json& valid = r.scores["conditions"]["valid"];
       if (task == covlm::evalrun::Task::Cdqa)
         std::printf("%s: valid Overall %.1f %% (the model is perfect: 100 expected)\n", name.c_str(),
@@ -210,12 +255,17 @@ int main(int argc, char** argv) {
     half.limit = cdqa_requests / 4 / 2;  // four conditions per frame
     covlm::evalrun::run_model_eval(half);
     half.limit = 0;
-    const int before = model.requests();
+    auto seen = [&] {
+      int n = model.requests();
+      for (const auto& m : more) n += m->requests();
+      return n;
+    };
+    const int before = seen();
     const auto t2 = Clock::now();
     const auto rest = covlm::evalrun::run_model_eval(half);
     const double hs = std::chrono::duration<double>(Clock::now() - t2).count();
     std::printf("cdqa: resume after half the frames: %lld stored, %lld sent (server saw %d), %.2f s\n",
-                static_cast<long long>(rest.stored), static_cast<long long>(rest.sent), model.requests() - before, hs);
+                static_cast<long long>(rest.stored), static_cast<long long>(rest.sent), seen() - before, hs);
     if (keep.empty()) fs::remove_all(root);
   } catch (const std::exception& e) {
     std::fprintf(stderr, "bench_eval: %s\n", e.what());

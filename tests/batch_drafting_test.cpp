@@ -220,6 +220,9 @@ TEST(BatchDrafting, RoundTripEndsInTheDatabaseOfTheOnlineRun) {
       lines += run_engine(e.out_dir / s.file, out_dir / ("output-" + s.file), model, manifest);
     }
     EXPECT_EQ(lines, x.requests);
+    // The round's folder may go once its files are sent: the answers match through the copy of
+    // its manifest kept beside the work database.
+    if (rounds % 2 == 1) fs::remove_all(e.out_dir);
     {
       // A frame's lines are adjacent (its requests share the prefix of its two images).
       std::set<std::string> done;

@@ -153,6 +153,7 @@ class GroupServer {
 
 ClientConfig several(const std::vector<std::unique_ptr<GroupServer>>& servers, int in_flight) {
   ClientConfig c;
+  c.base_urls.clear();
   for (const auto& s : servers) c.base_urls.push_back(s->url());
   c.model = "m";
   c.max_in_flight = in_flight;

@@ -53,8 +53,8 @@ constexpr const char* kOptionsMeta = "batch_request_options";
 // The records of the images export-batch encoded (source hash, budget, size, JPEG hash), by
 // key: import-batch knows from them what was sent without decoding and encoding again.
 constexpr const char* kImagesMeta = "batch_image_records";
-// The manifests of every export (absolute paths, in order): import-batch matches a hashed
-// custom_id back to its request through their request lists.
+// The copies of every export's manifest kept beside the work database (absolute paths, in
+// order): import-batch matches a hashed custom_id back to its request through their lists.
 constexpr const char* kManifestsMeta = "batch_manifests";
 
 std::string image_key(const json& r) {
@@ -465,13 +465,8 @@ BatchExportReport export_batch(const BatchExportOptions& o) {
     json images = json::parse(db.meta(kImagesMeta).value_or("{}"), nullptr, false);
     if (!images.is_object()) images = json::object();
     for (const auto& [k, v] : writer.images().items()) images[k] = v;
-    json manifests = json::parse(db.meta(kManifestsMeta).value_or("[]"), nullptr, false);
-    if (!manifests.is_array()) manifests = json::array();
-    const std::string manifest_path = (fs::absolute(o.out_dir) / "manifest.json").lexically_normal().string();
-    if (std::find(manifests.begin(), manifests.end(), manifest_path) == manifests.end()) manifests.push_back(manifest_path);
     db::Transaction tx(db.conn());
     db.set_meta(kImagesMeta, images.dump());
-    db.set_meta(kManifestsMeta, manifests.dump());
     tx.commit();
   }
   rep.shards = writer.shards();
@@ -508,6 +503,23 @@ BatchExportReport export_batch(const BatchExportOptions& o) {
   if (fs::exists(o.out_dir)) fs::remove(o.out_dir);  // empty (checked above)
   fs::rename(stage, o.out_dir);
   rep.manifest = o.out_dir / "manifest.json";
+  {
+    // A copy of the manifest stays beside the work database, so the round's folder may be
+    // removed once its files are uploaded: import-batch matches the answers through the copy.
+    const fs::path kept_dir = fs::path(d.work_db.string() + ".batch-manifests");
+    fs::create_directories(kept_dir);
+    const std::string out_abs = fs::absolute(o.out_dir).lexically_normal().string();
+    const fs::path kept = kept_dir / (o.out_dir.filename().string() + "-" + sha256_hex(out_abs).substr(0, 12) + ".json");
+    fs::copy_file(rep.manifest, kept, fs::copy_options::overwrite_existing);
+    db::WorkDb db(d.work_db, db::Durability::Normal);
+    json manifests = json::parse(db.meta(kManifestsMeta).value_or("[]"), nullptr, false);
+    if (!manifests.is_array()) manifests = json::array();
+    const std::string kept_path = fs::absolute(kept).lexically_normal().string();
+    if (std::find(manifests.begin(), manifests.end(), kept_path) == manifests.end()) manifests.push_back(kept_path);
+    db::Transaction tx(db.conn());
+    db.set_meta(kManifestsMeta, manifests.dump());
+    tx.commit();
+  }
   rep.seconds = since(t0);
   return rep;
 }

@@ -58,6 +58,8 @@ int RunBuild(int argc, char** argv) {
   g->add_option("--layers", layers, "layers to draft (default: L2,L3,L4)");
   g->add_option("--model", c.model, "served model name, e.g. Qwen/Qwen3-VL-32B-Instruct");
   add_client_options(*g, c, kServerOptions | kTransportOptions | kSamplingOptions | kExtraBodyOption);
+  g->add_flag_callback("--no-prefix-affinity", [&c] { c.prefix_affinity = false; },
+                       "send each request to the least busy server, not to the one holding its frame's images");
   g->add_option("--image-budget", o.drafts.image_pixel_budget, "pixels per image sent (sides multiples of 32)")
       ->capture_default_str()->check(Finite(1024, 1e9));
   g->add_option("--max-attempts", o.drafts.max_attempts, "attempts per item when a draft fails a check")

@@ -11,6 +11,7 @@
 #include "eval/answer_normalize.h"
 #include "eval/run/eval_report.h"
 #include "eval/run/eval_run.h"
+#include "builder/vlm/affinity.h"
 
 namespace covlm::cli {
 
@@ -41,6 +42,8 @@ int RunEvalModel(int argc, char** argv) {
   app.add_flag("--allow-modified-release", o.allow_modified_release,
                "run even when release files differ from their SHA-256 in manifest.json (run.json then records the "
                "files' actual hashes)");
+  app.add_flag_callback("--no-prefix-affinity", [&c] { c.prefix_affinity = false; },
+                        "send each request to the least busy server, not to the one holding its first image");
   app.add_option("--encode-threads", o.encode_threads, "threads encoding images ahead of the requests (0: one per core)")
       ->capture_default_str()->check(Finite(0, 64));
   app.add_flag("--skip-preflight", skip_preflight, "do not check GET /v1/models first");
@@ -62,6 +65,8 @@ int RunEvalModel(int argc, char** argv) {
     if (r.answered < r.requests)
       std::fprintf(stderr, "eval run %s: INCOMPLETE: %lld of %lld request(s) have an answer; the scores count the rest "
                    "as missing (wrong)\n", task.c_str(), static_cast<long long>(r.answered), static_cast<long long>(r.requests));
+    if (const std::string prefix = vlm::describe_prefix(r.prefix); !prefix.empty())
+      std::fprintf(stderr, "eval run %s: %s\n", task.c_str(), prefix.c_str());
     std::fwrite(r.markdown.data(), 1, r.markdown.size(), stdout);
     if (!r.gave_up.empty()) {
       std::fprintf(stderr, "eval run: gave up (%s); rerun the same command to ask for the rest\n", r.gave_up.c_str());

@@ -54,6 +54,9 @@ int main(int argc, char** argv) {
                 i + 1, r[i].eval_frames, static_cast<long long>(r[i].view_images),
                 static_cast<long long>(r[i].images_decoded), r[i].view_seconds, r[i].seconds, threads);
   }
+  std::printf("views  labels=%lld  overlapping_label_pairs=%lld  labels_without_place=%lld  leader_lines=%lld\n",
+              static_cast<long long>(r[0].view_labels), static_cast<long long>(r[0].view_label_overlaps),
+              static_cast<long long>(r[0].view_labels_unplaced), static_cast<long long>(r[0].view_leader_lines));
   // Decoded once: one decode per view file (a frame's ego and roadside image each at most once).
   const long long blanks = [&] {
     long long n = 0;
@@ -69,9 +72,13 @@ int main(int argc, char** argv) {
 
   const auto rep = covlm::eval::text_only_baselines(
       covlm::eval::read_text_file(out / "release1/cdqa_eval/prompts.jsonl"),
-      covlm::eval::read_text_file(out / "release1/cdqa_eval/references.jsonl"));
-  std::printf("validity  max_roadside_task_pct=%.1f  max_overall_gain_absent_pp=%.1f  passed=%s\n",
-              rep.max_roadside_task_pct, rep.max_overall_gain_absent_pp, rep.passed ? "yes" : "NO");
+      covlm::eval::read_text_file(out / "release1/cdqa_eval/references.jsonl"),
+      fs::exists(out / "release1/cdqa_eval/views.jsonl")
+          ? covlm::eval::read_text_file(out / "release1/cdqa_eval/views.jsonl") : std::string());
+  std::printf("validity  max_roadside_task_pct=%.1f  label_reader_valid_min_pct=%.1f  "
+              "label_reader_control_max_pct=%.1f  max_overall_gain_absent_pp=%.1f  passed=%s\n",
+              rep.max_roadside_task_pct, rep.label_reader_valid_min_pct, rep.label_reader_control_max_pct,
+              rep.max_overall_gain_absent_pp, rep.passed ? "yes" : "NO");
   std::printf("\n%s", covlm::eval::format_baselines_markdown(rep).c_str());
   return same ? 0 : 1;
 }

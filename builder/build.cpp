@@ -389,6 +389,7 @@ void run_rule_stages(const BuildOptions& o, BuildReport& report, bool& committed
     if (meta_written) return;
     wdb.set_meta("toolkit_version", kToolkitVersion);
     wdb.set_meta("rules_version", rules.version);
+    wdb.set_meta("rules_file", std::filesystem::path(rules.path).filename().string());
     wdb.set_meta("rules_sha256", rules.sha256);
     wdb.set_meta("split_file", split.path);
     wdb.set_meta("split_sha256", split.sha256);

@@ -21,7 +21,7 @@ struct BuildOptions {
   std::filesystem::path work_db;
   std::vector<std::string> stages{"keyframes", "evidence", "planning", "cdqa"};
   std::filesystem::path split_file;  // empty: the official split
-  std::filesystem::path rules_file;  // empty: templates/rules-v2.json (the default rules)
+  std::filesystem::path rules_file;  // empty: templates/rules-v3.json (the default rules)
   std::filesystem::path templates_dir;  // empty: templates_dir()
   int threads = 0;                   // 0: hardware threads
   bool allow_problems = false;       // build without the frames the reader reports problems for

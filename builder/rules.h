@@ -1,12 +1,14 @@
-// The versioned rules file (templates/rules-v2.json by default; rules-v1.json stays loadable):
-// every threshold of the rule layers, loaded at run time and recorded with its hash in every
-// output. What v2 changes (../shared/spec/rules-v2.md) is expressed as parameters below; a v1
-// file has none of them and gets v1's behaviour, named by its version, never by a default.
+// The versioned rules file (templates/rules-v3.json by default; rules-v1.json and rules-v2.json
+// stay loadable): every threshold of the rule layers, loaded at run time and recorded with its
+// hash in every output. What v2 and v3 change (../shared/spec/rules-v2.md, rules-v3.md) is
+// expressed as parameters below; an older file has none of a later version's fields and gets its
+// own version's behaviour for them, named by its version, never by a default.
 #pragma once
 
 #include <array>
 #include <filesystem>
 #include <optional>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -64,7 +66,17 @@ enum class RoadsideSlotRule : unsigned char {
                            // nearest infra_only object when there are two or more candidates
 };
 
+// How catalog objects get their neutral tokens.
+enum class TokenScheme : unsigned char {
+  DistanceOrder,  // rules-v1/v2: O1, O2, ... nearest first
+  Sha256Mod900,   // rules-v3: O100-O999, 100 + (SHA-256("{sample_id}:{coop token}") mod 900), next free
+};
+
 struct CdqaRules {
+  TokenScheme token_scheme = TokenScheme::Sha256Mod900;
+  // Which catalog-eligible objects the prompt's catalog lists: every one (v1/v2), or only the
+  // ego-grounded ones (v3 `catalog_sources: ["both", "ego_only"]`); the others still get tokens.
+  bool catalog_ego_grounded_only = true;
   RoadsideSlotRule roadside_slot = RoadsideSlotRule::HashExcludingNearest;
   // A slot without a candidate falls back (source, then whole catalog) and is ineligible, rather
   // than printing "[none]" (v1).
@@ -107,6 +119,9 @@ struct ViewRules {
   int min_text_height_px = 16;
   int jpeg_quality = 90;
   std::array<int, 3> colour_bgr{0, 255, 255};  // one colour for every box
+  // What a label reads: the token (v2, `O7`), or the token and the catalog distance (v3,
+  // `O417 23.4 m`, views.label_text "token_distance").
+  bool label_distance = true;
 };
 
 // rules-v2 "Evaluation decoding", carried by the CDQA bundle and the CP prompts.
@@ -133,7 +148,8 @@ struct RecordConsistencyRules {
 };
 
 struct Rules {
-  std::string version;  // "rules-v2", "rules-v1"
+  int generation = 3;   // the version's number: 1, 2 or 3
+  std::string version;  // "rules-v3", "rules-v2", "rules-v1"
   std::string sha256;   // of the file's bytes, as recorded in provenance
   std::string path;
   int keyframe_window = 5;
@@ -148,11 +164,19 @@ struct Rules {
   std::optional<RecordConsistencyRules> record_consistency;
 };
 
-// Throws std::runtime_error naming the file, the field and what was expected. Every field is
-// required: a rules file that omits a threshold is an error, not a silent default. A file whose
-// version is "rules-v1" must not carry the v2 fields and gets v1's behaviour for them.
+// The versions a rules file may name, oldest first.
+inline constexpr std::array<const char*, 3> kRulesVersions = {"rules-v1", "rules-v2", "rules-v3"};
+inline constexpr const char* kDefaultRulesVersion = "rules-v3";
+
+// Throws RulesError naming the file, the field and what was expected. Every field is required:
+// a rules file that omits a threshold is an error, not a silent default. So is a field the
+// file's version does not know (a typo, or a later version's field: a v3 field in a file named
+// rules-v2 would make a half-v3 file), an unknown version and a threshold out of its range.
+struct RulesError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
 Rules load_rules(const std::filesystem::path& path);
-// templates_dir()/rules-v2.json
+// templates_dir()/rules-v3.json
 std::filesystem::path default_rules_path();
 
 }  // namespace covlm

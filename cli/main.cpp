@@ -6,6 +6,7 @@
 #include <exception>
 #include <string_view>
 
+#include "builder/rules.h"
 #include "cli/commands.h"
 #include "cli/dispatch.h"
 #include "covlm/version.h"
@@ -45,6 +46,9 @@ int main(int argc, char** argv) {
     const int rc = covlm::cli::dispatch("covlm", header, kCommands, argc, argv);
     return rc >= kCli11FirstCode && rc <= kCli11LastCode ? kUsageError : rc;
   } catch (const CLI::Error& e) {
+    std::fprintf(stderr, "covlm %s: usage error: %s\n", argv[1], e.what());
+    return kUsageError;
+  } catch (const covlm::RulesError& e) {  // a bad rules file is a usage error, found before anything is written
     std::fprintf(stderr, "covlm %s: usage error: %s\n", argv[1], e.what());
     return kUsageError;
   } catch (const std::exception& e) {

@@ -40,7 +40,7 @@ int RunBuild(int argc, char** argv) {
                  "(default: the rule stages; with --drafter, all six)");
   app.add_option("--split-file", o.split_file, "sequence split (default: the official V2X-Seq-SPD split)")
       ->check(CLI::ExistingFile);
-  app.add_option("--rules", o.rules_file, "rules file (default: templates/rules-v2.json)")->check(CLI::ExistingFile);
+  app.add_option("--rules", o.rules_file, "rules file (default: templates/rules-v3.json; rules-v1.json and rules-v2.json stay loadable)")->check(CLI::ExistingFile);
   app.add_option("--templates", o.templates_dir, "templates folder (default: the toolkit's)")
       ->check(CLI::ExistingDirectory);
   app.add_option("--threads", o.threads, "worker threads (0: one per core); results do not depend on it")

@@ -31,7 +31,7 @@ int ExportBatch(int argc, char** argv) {
       ->check(CLI::ExistingDirectory);
   auto* model = app.add_option("--model", c.model, "served model name, e.g. Qwen/Qwen3-VL-32B-Instruct");
   auto* g = app.add_option_group("Requests", "as covlm build --drafter http (with --model; default: the recorded ones)");
-  g->add_option("--rules", d.rules_file, "rules file (default: templates/rules-v2.json)")->check(CLI::ExistingFile);
+  g->add_option("--rules", d.rules_file, "rules file (default: templates/rules-v3.json; rules-v1.json and rules-v2.json stay loadable)")->check(CLI::ExistingFile);
   g->add_option("--prompts", d.prompts_file, "prompts file (default: templates/draft-prompts-v1.json)")->check(CLI::ExistingFile);
   g->add_option("--layers", layers, "layers to draft (default: L2,L3,L4)");
   g->add_option("--max-tokens", c.max_tokens, "max_tokens per request")->capture_default_str()->check(Finite(1, 1e6));

@@ -63,8 +63,11 @@ int run_baselines(int argc, char** argv) {
   CLI11_PARSE(app, argc, argv);
   try {
     const std::filesystem::path dir(release);
+    // A release without annotated views (rules-v1) has no views.jsonl: the label reader reads nothing.
+    const auto views = dir / "cdqa_eval/views.jsonl";
     const auto r = eval::text_only_baselines(eval::read_text_file(dir / "cdqa_eval/prompts.jsonl"),
-                                             eval::read_text_file(dir / eval::kCdqaReferencesPath));
+                                             eval::read_text_file(dir / eval::kCdqaReferencesPath),
+                                             std::filesystem::exists(views) ? eval::read_text_file(views) : "");
     write_or_print(out, format == "json" ? eval::to_json(r).dump(2) + "\n" : eval::format_baselines_markdown(r));
   } catch (const eval::InputError& e) {
     std::fprintf(stderr, "covlm eval baselines: %zu problem(s) in the input:\n", e.problems.size());

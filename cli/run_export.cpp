@@ -53,8 +53,11 @@ int RunExport(int argc, char** argv) {
               o.include_pending ? "; pending items included and marked" : "", r.index_rows, r.left_out, r.files,
               static_cast<double>(r.bytes) / 1e6, r.seconds);
   if (r.view_images > 0)
-    std::printf("annotated views: %lld images from %lld decoded source JPEGs in %.2f s\n",
-                static_cast<long long>(r.view_images), static_cast<long long>(r.images_decoded), r.view_seconds);
+    std::printf("annotated views: %lld images from %lld decoded source JPEGs in %.2f s; %lld labels, %lld "
+                "overlapping pairs, %lld without a place, %lld with leader lines\n",
+                static_cast<long long>(r.view_images), static_cast<long long>(r.images_decoded), r.view_seconds,
+                static_cast<long long>(r.view_labels), static_cast<long long>(r.view_label_overlaps),
+                static_cast<long long>(r.view_labels_unplaced), static_cast<long long>(r.view_leader_lines));
   return 0;
 }
 

@@ -164,6 +164,13 @@ std::string format_rule_layer_stats(const ojson& st) {
     for (const auto& [k, v] : m.items()) s += (s.empty() ? "" : ", ") + k + " " + std::to_string(v.get<int64_t>());
     return s.empty() ? std::string("none") : s;
   };
+  // Which rules made these figures: the file and its version, as the manifest names them.
+  const auto& pv = st["provenance"];
+  const auto meta_text = [&](const char* key) {
+    return pv.contains(key) && pv[key].is_string() ? pv[key].get<std::string>() : std::string("(not recorded)");
+  };
+  add("rules                  %s (file %s, sha256 %.12s)\n", meta_text("rules_version").c_str(),
+      meta_text("rules_file").c_str(), meta_text("rules_sha256").c_str());
   add("frames                 %lld (%s) in %lld sequences; roadside frame missing: %lld\n",
       static_cast<long long>(st["frames"]["total"].get<int64_t>()), split_list(st["frames"]["by_split"]).c_str(),
       static_cast<long long>(st["frames"]["sequences"].get<int64_t>()),

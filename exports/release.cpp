@@ -32,6 +32,7 @@
 #include "exports/release_controls.h"
 #include "exports/release_target.h"
 #include "exports/release_views.h"
+#include "builder/geometry/label_placement.h"
 #include "eval/cdqa_baselines.h"
 
 namespace covlm::exports {
@@ -639,9 +640,7 @@ class ReleaseWriter {
   static ViewFrame view_frame(const FrameContext& ctx) {
     const FrameRecord& f = ctx.frame;
     ViewFrame v{f.sample_id, f.vehicle_frame, f.infra_frame, f.ego_image,
-                f.roadside_present ? f.infra_image : std::string(), {}};
-    for (const auto& o : ctx.catalog)
-      v.objects.push_back({o.token, o.record->source, o.record->ego_label_token, o.record->infra_label_token});
+                f.roadside_present ? f.infra_image : std::string(), view_objects(ctx)};
     return v;
   }
 
@@ -668,6 +667,24 @@ class ReleaseWriter {
     rep_.view_images = v.files;
     rep_.images_decoded = v.images_decoded;
     rep_.view_seconds = v.seconds;
+    // The drawing's own record, and what it says about the labels: none may cover another.
+    for (const auto& [path, rec] : v.drawn) {
+      std::vector<placement::Rect> labels;
+      for (const auto& l : rec["labels"]) {
+        ++rep_.view_labels;
+        if (l["label"].is_null()) {
+          ++rep_.view_labels_unplaced;
+          continue;
+        }
+        const auto& r = l["label"];
+        const float x = r[0].get<float>(), y = r[1].get<float>();
+        labels.push_back({x, y, x + r[2].get<float>(), y + r[3].get<float>()});
+        rep_.view_leader_lines += l["leader"].get<bool>() ? 1 : 0;
+      }
+      rep_.view_label_overlaps += placement::count_overlapping_pairs(labels);
+      views_jsonl_ += rec.dump() + "\n";
+    }
+    put("cdqa_eval/views.jsonl", views_jsonl_);
     return v;
   }
 
@@ -797,7 +814,7 @@ class ReleaseWriter {
   void write_validity(const std::string& prompts, const std::string& references) {
     json j;
     try {
-      j = eval::to_json(eval::text_only_baselines(prompts, references));
+      j = eval::to_json(eval::text_only_baselines(prompts, references, views_jsonl_));
     } catch (const eval::InputError& e) {  // no eligible reference: nothing to score
       j = {{"passed", json()}, {"not_scored", e.what()}};
     }
@@ -866,6 +883,13 @@ class ReleaseWriter {
                     {"rule_answer_check", {{"passed", rule_answer.first}, {"checked", rule_answer.second}}},
                     {"manual_inspection", inspected},
                     {"cdqa_text_only_baselines", validity_summary_},
+                    {"annotated_views",
+                     {{"file", rules_.views.enabled ? json("cdqa_eval/views.jsonl") : json()},
+                      {"images", rep_.view_images},
+                      {"labels", rep_.view_labels},
+                      {"overlapping_label_pairs", rep_.view_label_overlaps},
+                      {"labels_without_place", rep_.view_labels_unplaced},
+                      {"leader_lines", rep_.view_leader_lines}}},
                     {"check_overrides", {{"by_layer", overridden}, {"items", overridden_items}}},
                     {"include_pending", o_.include_pending}};
     put("stats/validation.json", j.dump(1) + "\n");
@@ -985,7 +1009,8 @@ class ReleaseWriter {
   std::vector<EvalFrame> eval_;
   std::vector<ControlFrame> pool_;
   std::map<std::string, ViewFrame> view_frames_;
-  json validity_summary_;  // every key frame: donors come from whole splits
+  json validity_summary_;
+  std::string views_jsonl_;  // cdqa_eval/views.jsonl  // every key frame: donors come from whole splits
   std::map<std::string, std::pair<std::string, int64_t>>
       hashed_;  // release path -> sha256, size  // every key frame: the shuffled controls cover whole splits
   std::map<std::string, int> cp_per_split_;

@@ -160,6 +160,10 @@ struct ReleaseReport {
   int64_t view_images = 0;     // annotated views and blanks written (rules-v2)
   int64_t images_decoded = 0;  // source JPEGs decoded for them: each once
   double view_seconds = 0;
+  int64_t view_labels = 0;           // labels the views draw (cdqa_eval/views.jsonl)
+  int64_t view_label_overlaps = 0;   // pairs of labels on one image that overlap: 0 wanted
+  int64_t view_labels_unplaced = 0;  // labels that found no free place (not drawn)
+  int64_t view_leader_lines = 0;     // labels placed away from their box
   int skipped_by_status = 0;  // current versions left out by their review status
   int undrafted = 0;          // items without any version
   std::vector<std::string> warnings;

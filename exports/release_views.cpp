@@ -34,6 +34,7 @@ RenderedViews render_views(const std::filesystem::path& spd_root, const std::vec
     if (r.roadside && !r.frame->infra_image.empty()) jobs.push_back({r.frame, false});
   }
   std::vector<cv::Size> sizes(jobs.size());
+  std::vector<nlohmann::json> records(jobs.size());
   std::mutex write_mutex;
   RenderedViews out;
   parallel_for(jobs.size(), threads, [&](size_t i) {
@@ -41,10 +42,12 @@ RenderedViews render_views(const std::filesystem::path& spd_root, const std::vec
     const ViewFrame& f = *j.frame;
     const cv::Mat src = views::decode_jpeg_file(spd_root / (j.ego ? f.ego_image : f.infra_image));
     const auto side = views::read_side_files(spd_root, j.ego, j.ego ? f.vehicle_frame : f.infra_frame);
-    const auto boxes = views::view_boxes(f.objects, side, j.ego, src.size());
-    const cv::Mat drawn = views::draw_annotated_view(src, boxes, rules);
+    const auto boxes = views::view_boxes(f.objects, side, j.ego, src.size(), rules);
+    std::vector<views::DrawnBox> what;
+    const cv::Mat drawn = views::draw_annotated_view(src, boxes, rules, &what);
     const std::string bytes = views::encode_jpeg(drawn, rules.jpeg_quality);
     sizes[i] = drawn.size();
+    records[i] = views::drawn_json(drawn.size(), what);
     const std::lock_guard lock(write_mutex);
     write(j.ego ? ego_view_path(f.sample_id) : roadside_view_path(f.sample_id), bytes);
   });
@@ -54,6 +57,11 @@ RenderedViews render_views(const std::filesystem::path& spd_root, const std::vec
     const std::string& s = jobs[i].frame->sample_id;
     (jobs[i].ego ? out.ego : out.roadside)[s] = jobs[i].ego ? ego_view_path(s) : roadside_view_path(s);
     (jobs[i].ego ? ego_size : road_size)[s] = sizes[i];
+    const std::string path = jobs[i].ego ? ego_view_path(s) : roadside_view_path(s);
+    nlohmann::json& rec = out.drawn[path] = std::move(records[i]);
+    rec["image"] = path;
+    rec["sample_id"] = s;
+    rec["view"] = jobs[i].ego ? "ego" : "roadside";
   }
   std::map<std::pair<int, int>, std::string> blanks;  // one file per size
   for (const auto& r : requests) {

@@ -6,6 +6,8 @@
 //   {sample_id}.ego.jpg        the annotated ego view
 //   {sample_id}.roadside.jpg   the annotated roadside view (of an evaluation frame or a donor)
 //   blank_{W}x{H}.jpg          black, the size of the roadside views it stands in for
+// and, beside them, cdqa_eval/views.jsonl: per annotated image what its drawing put where
+// (token, box, label rectangle, label text).
 // Each source JPEG is decoded once however many prompts show it (a donor that is also evaluated
 // is drawn once). Rendering runs on `threads`; the bytes do not depend on the thread count.
 #pragma once
@@ -18,6 +20,7 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 
 #include "builder/layers/annotated_views.h"
@@ -43,6 +46,9 @@ struct RenderedViews {
   // sample id -> the black image standing in for its roadside view (of the roadside view's size;
   // of the ego view's when the frame has no roadside image)
   std::map<std::string, std::string> blank;
+  // release-relative path -> what was drawn on it (views::drawn_json, with "image", "sample_id"
+  // and "view"): the rows of cdqa_eval/views.jsonl, in path order
+  std::map<std::string, nlohmann::json> drawn;
   int64_t images_decoded = 0;
   int64_t files = 0;
   double seconds = 0;

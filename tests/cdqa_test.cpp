@@ -57,7 +57,7 @@ TEST(Cdqa, CatalogOrdersByDistanceAndNumbersReleasedIds) {
       cdqa_object(3, SourceView::EgoOnly, 0, 20, MotionState::Parked),
       cdqa_object(4, SourceView::InfraOnly, 0, 200, MotionState::GoingStraight),  // beyond 150 m
   };
-  const auto cat = build_catalog(objs, rules().cdqa);
+  const auto cat = build_catalog(cdqa_frame().sample_id, objs, rules_v1().cdqa);  // v1/v2: tokens by distance
   ASSERT_EQ(cat.size(), 3u);
   EXPECT_EQ(cat[0].token, "O1");
   EXPECT_EQ(cat[0].object_index, 1);

@@ -20,8 +20,9 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
+// rules-v2 stays loadable and is tested as written, by its own file (v3 is the default).
 const Rules& rules() {
-  static const Rules r = load_rules(default_rules_path());
+  static const Rules r = load_rules(templates_dir() / "rules-v2.json");
   return r;
 }
 const TemplateSet& templates() {
@@ -45,7 +46,7 @@ std::string all_text(const FrameCdqa& f) {
   return s;
 }
 
-TEST(CdqaV2, DefaultRulesAreV2AndV1StaysLoadable) {
+TEST(CdqaV2, V2AndV1StayLoadable) {
   EXPECT_EQ(rules().version, "rules-v2");
   EXPECT_EQ(rules().cdqa.roadside_slot, RoadsideSlotRule::HashExcludingNearest);
   EXPECT_TRUE(rules().views.enabled);

@@ -9,6 +9,7 @@
 
 #include <opencv2/imgcodecs.hpp>
 
+#include <regex>
 #include <set>
 
 #include "builder/vlm/jpeg_pass_through.h"
@@ -75,6 +76,44 @@ Reply perfect(const Seen& s) {
   return r;
 }
 
+// A perfect reader of the labels drawn on the images it is sent (the release's own record of the
+// drawing, cdqa_eval/views.jsonl, found by each image's SHA-256): the roadside-only objects are
+// the tokens on a later image that the prompt's catalog does not list, the nearest distance the
+// smallest of their labels'. It answers nothing else.
+class LabelReaderModel {
+ public:
+  LabelReaderModel() {
+    for (const json& r : rows(release() / "cdqa_eval/views.jsonl"))
+      labels_[sha256_hex(testing::slurp(release() / r["image"].get<std::string>()))] = r["labels"];
+  }
+  Reply operator()(const Seen& s) const {
+    static const std::regex listed(R"(\n(O[0-9]+): )");
+    std::set<std::string> catalog;
+    for (auto it = std::sregex_iterator(s.text.begin(), s.text.end(), listed); it != std::sregex_iterator(); ++it)
+      catalog.insert((*it)[1].str());
+    json tokens = json::array();
+    std::string nearest = "N/A";
+    double best = 1e18;
+    for (size_t i = 1; i < s.images.size(); ++i) {
+      const auto l = labels_.find(s.images[i]);
+      if (l == labels_.end()) continue;  // the blank: nothing drawn
+      for (const auto& x : l->second) {
+        const std::string t = x["token"], text = x["text"];
+        if (catalog.count(t)) continue;
+        tokens.push_back(t);
+        const std::string d = text.substr(t.size() + 1);
+        if (std::stod(d) < best) best = std::stod(d), nearest = d;
+      }
+    }
+    Reply r;
+    r.content = json{{"roadside_only_objects", tokens}, {"nearest_roadside_distance", nearest}}.dump();
+    return r;
+  }
+
+ private:
+  std::map<std::string, json> labels_;  // image SHA-256 -> its labels
+};
+
 Reply garbage(const Seen&) {
   Reply r;
   r.content = "I am sorry, I cannot see the images clearly.";
@@ -130,6 +169,29 @@ TEST(EvalRun, PerfectModelScoresFullMarksOnCdqa) {
     EXPECT_EQ(s.params["temperature"], 0.0);
     EXPECT_EQ(s.params["max_tokens"], 256);
     EXPECT_EQ(s.params["repetition_penalty"], 1.0);
+  }
+}
+
+// rules-v3: what the views answer, a model that only reads their labels gets; without the
+// matched roadside view it gets nothing. The run's scores are the validity report's figures.
+TEST(EvalRun, LabelReaderAsAModelScoresWhatTheValidityReportSays) {
+  const LabelReaderModel model;
+  ModelServer server([&](const Seen& s) { return model(s); });
+  const auto o = run_options(server, "label-reader", evalrun::Task::Cdqa);
+  const auto r = evalrun::run_model_eval(o);
+  EXPECT_EQ(r.failed, 0);
+  const json& c = r.scores["conditions"];
+  const json validity = json::parse(testing::slurp(release() / "stats/cdqa_validity.json"));
+  for (const char* cond : {"valid", "ego_only", "blank", "shuffled"}) {
+    for (const char* task : {"roadside_only_objects", "nearest_roadside_distance"}) {
+      const double got = c[cond]["objective"][task]["acc_pct"].get<double>();
+      if (std::string(cond) == "valid") EXPECT_GE(got, 95.0) << cond << " " << task;
+      else EXPECT_LE(got, 15.0) << cond << " " << task;
+      for (const auto& row : validity["rows"])
+        if (row["strategy"] == "label_reader" && row["condition"] == cond &&
+            row["chosen"][task].get<std::string>().rfind("constant", 0) != 0)
+          EXPECT_NEAR(got, row["task_pct"][task].get<double>(), 0.01) << cond << " " << task;
+    }
   }
 }
 

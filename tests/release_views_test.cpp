@@ -1,7 +1,9 @@
-// The release's annotated CDQA views and prompts (rules-v2) on a generated tree: each condition's
+// The release's annotated CDQA views and prompts (rules-v3, the default; v2 built from its own
+// file) on a generated tree: each condition's
 // prompt names exactly the images it shows and every one exists; the blank is black and of the
 // roadside view's size; the shuffled view is the donor's own annotated view; each source JPEG is
-// decoded once; rule answers that do not exist are JSON null; the validity report is written;
+// decoded once; rule answers that do not exist are JSON null; the validity report is written and
+// checks its targets; the drawing's record matches the images and no two labels overlap;
 // a truncated or missing source JPEG fails the export naming the file and leaves nothing behind.
 #include <gtest/gtest.h>
 
@@ -9,10 +11,12 @@
 #include <map>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <regex>
 #include <set>
 #include <sstream>
 
 #include "builder/build.h"
+#include "builder/paths.h"
 #include "db/work_db.h"
 #include "exports/release.h"
 #include "tests/fixtures.h"
@@ -201,11 +205,112 @@ TEST(ReleaseViews, ValidityReportIsWrittenAndSummarised) {
     conditions.insert(r["condition"]);
     EXPECT_TRUE(r.contains("overall_pct"));
   }
-  EXPECT_EQ(strategies, (std::set<std::string>{"best_constant", "catalog_heuristic"}));
+  EXPECT_EQ(strategies, (std::set<std::string>{"best_constant", "catalog_heuristic", "question_tokens", "label_reader"}));
   EXPECT_EQ(conditions, (std::set<std::string>{"valid", "ego_only", "blank", "shuffled"}));
+  // Every target is checked with its figure and the strategy that comes closest.
+  std::set<std::string> targets;
+  bool all_met = true;
+  for (const auto& c : v["checks"]) {
+    targets.insert(c["target"]);
+    EXPECT_TRUE(c["figure"].is_number()) << c.dump();
+    EXPECT_FALSE(c["closest_strategy"].get<std::string>().empty()) << c.dump();
+    all_met = all_met && c["met"].get<bool>();
+  }
+  EXPECT_EQ(targets, (std::set<std::string>{"text_only_roadside", "label_reader_valid", "label_reader_controls",
+                                            "overall_gain_absent"}));
+  EXPECT_EQ(v["passed"], all_met);
+  // rules-v3: the text does not answer the roadside tasks; the views do.
+  EXPECT_LE(v["max_roadside_task_pct"].get<double>(), 15.0) << v["checks"].dump(1);
+  EXPECT_GE(v["label_reader_valid_min_pct"].get<double>(), 95.0) << v["checks"].dump(1);
   const json s = json::parse(slurp(o.out / "stats/validation.json"))["cdqa_text_only_baselines"];
   EXPECT_EQ(s["file"], "stats/cdqa_validity.json");
   EXPECT_EQ(s["passed"], v["passed"]);
+}
+
+// The drawing's record (cdqa_eval/views.jsonl): one row per annotated image, every label inside
+// its image, none over another, each reading token and distance; the ego view names only
+// catalog tokens, and the roadside view's other tokens are roadside-only objects.
+TEST(ReleaseViews, ViewRecordsMatchTheImagesAndNoLabelsOverlap) {
+  const auto& o = release().options;
+  const auto records = read_jsonl(o.out / "cdqa_eval/views.jsonl");
+  std::map<std::string, json> by_image;
+  for (const auto& r : records) by_image[r["image"]] = r;
+  int files = 0;
+  for (const auto& e : fs::directory_iterator(o.out / "cdqa_eval/images"))
+    if (e.path().filename().string().rfind("blank_", 0) != 0) {
+      ++files;
+      const std::string rel = "cdqa_eval/images/" + e.path().filename().string();
+      ASSERT_TRUE(by_image.count(rel)) << rel;
+      const cv::Mat m = cv::imread(e.path().string(), cv::IMREAD_COLOR);
+      EXPECT_EQ(by_image[rel]["size"], json({m.cols, m.rows})) << rel;
+    }
+  EXPECT_EQ(static_cast<int>(records.size()), files);
+  const std::regex text_re(R"((O[1-9][0-9]{2}) ([0-9]+\.[0-9] m))");
+  int labels = 0;
+  for (const auto& r : records) {
+    const int w = r["size"][0], h = r["size"][1];
+    std::vector<cv::Rect> placed;
+    for (const auto& l : r["labels"]) {
+      ++labels;
+      ASSERT_FALSE(l["label"].is_null()) << r["image"] << " " << l.dump();
+      const cv::Rect rect(l["label"][0], l["label"][1], l["label"][2], l["label"][3]);
+      EXPECT_EQ(rect & cv::Rect(0, 0, w, h), rect) << r["image"] << " " << l.dump();
+      for (const auto& p : placed) EXPECT_TRUE((p & rect).empty()) << r["image"] << " " << l.dump();
+      placed.push_back(rect);
+      std::smatch m;
+      const std::string text = l["text"];
+      ASSERT_TRUE(std::regex_match(text, m, text_re)) << text;
+      EXPECT_EQ(m[1].str(), l["token"].get<std::string>());
+    }
+  }
+  EXPECT_GT(labels, 0);
+  EXPECT_EQ(release().report.view_label_overlaps, 0);
+  EXPECT_EQ(release().report.view_labels_unplaced, 0);
+  EXPECT_EQ(release().report.view_labels, labels);
+  const json stats = json::parse(slurp(o.out / "stats/validation.json"))["annotated_views"];
+  EXPECT_EQ(stats["overlapping_label_pairs"], 0);
+  EXPECT_EQ(stats["labels"], labels);
+
+  std::map<std::string, std::set<std::string>> roadside_only;  // sample -> reference list
+  for (const auto& ref : read_jsonl(o.out / "cdqa_eval/references.jsonl"))
+    if (ref["task"] == "roadside_only_objects" && ref["answer"].is_array())
+      for (const auto& t : ref["answer"]) roadside_only[ref["sample_id"]].insert(t);
+  for (const auto& p : read_jsonl(o.out / "cdqa_eval/prompts.jsonl")) {
+    if (p["condition"] != "valid") continue;
+    const std::string sid = p["sample_id"];
+    std::set<std::string> catalog;
+    for (const auto& c : p["catalog"]) catalog.insert(c["token"]);
+    for (const auto& c : catalog) EXPECT_FALSE(roadside_only[sid].count(c)) << sid << " lists roadside-only " << c;
+    for (const auto& l : by_image.at("cdqa_eval/images/" + sid + ".ego.jpg")["labels"])
+      EXPECT_TRUE(catalog.count(l["token"])) << sid << " ego view draws " << l["token"];
+    for (const auto& l : by_image.at("cdqa_eval/images/" + sid + ".roadside.jpg")["labels"])
+      if (!catalog.count(l["token"])) EXPECT_TRUE(roadside_only[sid].count(l["token"])) << sid << " " << l.dump();
+  }
+}
+
+// rules-v2 stays buildable and exportable from its own file, and its report says honestly that
+// the catalog text answers the roadside tasks.
+TEST(ReleaseViews, V2ReleaseStillBuildsAndHonestlyFails) {
+  const fs::path db = testing::temp_dir("views-v2-db") / "work.db";
+  BuildOptions b;
+  b.spd_root = spd_root();
+  b.work_db = db;
+  b.rules_file = templates_dir() / "rules-v2.json";
+  b.stages = {"keyframes", "evidence", "planning", "cdqa"};
+  b.log = nullptr;
+  run_build(b);
+  exports::ReleaseOptions o = train_eval("views-v2", db);
+  exports::write_release(o);
+  const json v = json::parse(slurp(o.out / "stats/cdqa_validity.json"));
+  EXPECT_EQ(v["passed"], false);
+  EXPECT_GT(v["max_roadside_task_pct"].get<double>(), 15.0);
+  const json m = json::parse(slurp(o.out / "manifest.json"));
+  EXPECT_NE(m.dump().find("rules-v2"), std::string::npos);
+  // v2's tokens count by distance and its catalog lists every source.
+  const auto prompts = read_jsonl(o.out / "cdqa_eval/prompts.jsonl");
+  ASSERT_FALSE(prompts.empty());
+  EXPECT_FALSE(prompts[0].contains("catalog_scope"));
+  if (!prompts[0]["catalog"].empty()) EXPECT_EQ(prompts[0]["catalog"][0]["token"], "O1");
 }
 
 // A copy of the tree with one of an evaluation frame's source images cut short or removed.

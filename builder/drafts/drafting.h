@@ -27,7 +27,7 @@ namespace covlm {
 struct DraftOptions {
   std::filesystem::path spd_root;       // where the frames' images are (the HTTP drafter)
   std::filesystem::path work_db;
-  std::filesystem::path rules_file;     // empty: templates/rules-v2.json (the default rules)
+  std::filesystem::path rules_file;     // empty: templates/rules-v3.json (the default rules)
   std::filesystem::path templates_dir;  // empty: the toolkit's
   std::filesystem::path prompts_file;   // empty: templates/draft-prompts-v1.json
   std::string drafter = "offline";      // offline | http

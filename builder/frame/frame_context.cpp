@@ -36,6 +36,14 @@ std::unique_ptr<FrameContext> load_frame_context(db::WorkDb& db, const FrameReco
   return ctx;
 }
 
+std::vector<views::ViewObject> view_objects(const FrameContext& ctx) {
+  std::vector<views::ViewObject> out;
+  for (const auto& o : ctx.catalog)
+    out.push_back({o.token, o.record->source, o.record->ego_label_token, o.record->infra_label_token,
+                   o.record->distance_m});
+  return out;
+}
+
 std::vector<const IdentifiedObject*> critical_objects(const FrameContext& ctx, const L4Rules& r) {
   std::vector<std::pair<double, const IdentifiedObject*>> ranked;
   for (const auto& o : ctx.catalog) {

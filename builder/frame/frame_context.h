@@ -8,6 +8,7 @@
 #include <vector>
 
 #include "builder/checks/checks.h"
+#include "builder/layers/annotated_views.h"
 #include "builder/layers/cdqa.h"
 #include "builder/layers/records.h"
 #include "builder/rules.h"
@@ -42,6 +43,9 @@ inline bool FrameContext::is_cp_example() const { return covlm::is_cp_example(fr
 
 // The objects hold pointers into `objects`: a FrameContext is not copied after loading.
 std::unique_ptr<FrameContext> load_frame_context(db::WorkDb& db, const FrameRecord& frame);
+
+// The frame's catalog as the annotated views draw it (the release and the review sheets alike).
+std::vector<views::ViewObject> view_objects(const FrameContext& ctx);
 
 // L4's critical objects (rules-v1 "L4"): non-parked within the first range or any within the
 // second, ranked by distance plus a penalty when behind, at most the configured number.

@@ -9,6 +9,8 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "builder/geometry/label_placement.h"
+#include "builder/layers/cdqa.h"
 #include "builder/spd/transforms.h"
 #include "builder/util/sha256.h"
 
@@ -186,6 +188,16 @@ cv::Mat draw_annotated_view(const cv::Mat& source, const std::vector<ViewBox>& b
   if (cached.first != rules.min_text_height_px) cached = {rules.min_text_height_px, text_scale(rules.min_text_height_px)};
   const double scale = cached.second;
   const cv::Rect image(0, 0, size.width, size.height);
+  // Every box first, then every label, so that no box line crosses a label.
+  struct Item {
+    const ViewBox* b;
+    cv::Rect r;
+    std::string text;
+    cv::Size ts;
+    int base;
+  };
+  std::vector<Item> items;
+  std::vector<placement::LabelRequest> requests;
   for (const ViewBox& b : boxes) {
     const int x0 = static_cast<int>(std::lround(b.box.x * sx)), y0 = static_cast<int>(std::lround(b.box.y * sy));
     const int x1 = static_cast<int>(std::lround((b.box.x + b.box.width) * sx));
@@ -193,19 +205,48 @@ cv::Mat draw_annotated_view(const cv::Mat& source, const std::vector<ViewBox>& b
     const cv::Rect r = cv::Rect(cv::Point(x0, y0), cv::Point(std::max(x1, x0 + 1), std::max(y1, y0 + 1))) & image;
     if (r.empty()) continue;
     cv::rectangle(out, r, colour, rules.line_px, cv::LINE_8);
-    int base = 0;
-    const cv::Size ts = cv::getTextSize(b.token, kFont, scale, kTextThickness, &base);
-    const int lw = ts.width + 2 * kLabelPad, lh = ts.height + base + 2 * kLabelPad;
-    // Above the top-left corner; moved down / left only as far as needed to stay in the image.
-    int lx = std::clamp(r.x, 0, std::max(0, size.width - lw));
-    int ly = std::clamp(r.y - lh, 0, std::max(0, size.height - lh));
-    const cv::Rect label = cv::Rect(lx, ly, lw, lh) & image;
-    cv::rectangle(out, label, colour, cv::FILLED, cv::LINE_8);
-    cv::putText(out, b.token, {lx + kLabelPad, ly + kLabelPad + ts.height}, kFont, scale, cv::Scalar(0, 0, 0),
-                kTextThickness, cv::LINE_AA);
-    if (drawn) drawn->push_back({b.token, r, label});
+    Item it{&b, r, b.text.empty() ? b.token : b.text, {}, 0};
+    it.ts = cv::getTextSize(it.text, kFont, scale, kTextThickness, &it.base);
+    requests.push_back({{static_cast<float>(r.x), static_cast<float>(r.y), static_cast<float>(r.x + r.width),
+                         static_cast<float>(r.y + r.height)},
+                        static_cast<float>(it.ts.width + 2 * kLabelPad),
+                        static_cast<float>(it.ts.height + it.base + 2 * kLabelPad)});
+    items.push_back(std::move(it));
+  }
+  const auto placed = placement::place_labels(
+      requests, {0, 0, static_cast<float>(size.width), static_cast<float>(size.height)});
+  for (size_t i = 0; i < items.size(); ++i) {
+    const Item& it = items[i];
+    DrawnBox d{it.b->token, it.text, it.r, {}, false};
+    if (placed[i]) {
+      const placement::Rect& p = placed[i]->label;
+      const cv::Rect label(static_cast<int>(p.x0), static_cast<int>(p.y0), static_cast<int>(p.width()),
+                           static_cast<int>(p.height()));
+      d.label = label;
+      d.leader = placed[i]->leader;
+      if (d.leader) {  // from the label's edge nearest the box to the box's top-left corner
+        const cv::Point from(label.x + 1, label.y + label.height <= it.r.y ? label.y + label.height : label.y);
+        cv::line(out, from, it.r.tl(), colour, 1, cv::LINE_8);
+      }
+      cv::rectangle(out, label, colour, cv::FILLED, cv::LINE_8);
+      cv::putText(out, it.text, {label.x + kLabelPad, label.y + kLabelPad + it.ts.height}, kFont, scale,
+                  cv::Scalar(0, 0, 0), kTextThickness, cv::LINE_AA);
+    }
+    if (drawn) drawn->push_back(std::move(d));
   }
   return out;
+}
+
+json drawn_json(cv::Size size, const std::vector<DrawnBox>& drawn) {
+  auto rect = [](const cv::Rect& r) { return json::array({r.x, r.y, r.width, r.height}); };
+  json labels = json::array();
+  for (const DrawnBox& d : drawn)
+    labels.push_back({{"token", d.token},
+                      {"text", d.text},
+                      {"box", rect(d.box)},
+                      {"label", d.label.empty() ? json() : rect(d.label)},
+                      {"leader", d.leader}});
+  return {{"size", {size.width, size.height}}, {"labels", std::move(labels)}};
 }
 
 std::string encode_jpeg(const cv::Mat& image, int quality) {
@@ -275,14 +316,15 @@ std::optional<cv::Rect2d> label_box(const SideFiles& side, const std::string& la
 }
 
 std::vector<ViewBox> view_boxes(const std::vector<ViewObject>& objects, const SideFiles& side, bool ego_view,
-                                cv::Size image_size) {
+                                cv::Size image_size, const ViewRules& rules) {
   std::vector<ViewBox> out;
   for (const auto& o : objects) {
     const bool seen = o.source == SourceView::Both || o.source == (ego_view ? SourceView::EgoOnly : SourceView::InfraOnly);
     if (!seen) continue;
     const std::string& label = ego_view ? o.ego_label_token : o.infra_label_token;
     if (label.empty()) continue;
-    if (auto b = label_box(side, label, image_size)) out.push_back({o.token, *b});
+    if (auto b = label_box(side, label, image_size))
+      out.push_back({o.token, *b, rules.label_distance ? o.token + " " + format_distance(o.distance_m) : o.token});
   }
   return out;
 }

@@ -1,6 +1,8 @@
-// Annotated views (rules-v2 "Annotated views"): the images a model is shown in CDQA evaluation,
-// and the review sheets show the reviewer. The source image is resized to the pixel budget and
-// every catalog object the view sees gets its box and its neutral token drawn in one colour.
+// Annotated views (rules-v2/v3 "Annotated views"): the images a model is shown in CDQA
+// evaluation, and the review sheets show the reviewer. The source image is resized to the pixel
+// budget and every catalog object the view sees gets its box and its label drawn in one colour:
+// the neutral token (v2, `O7`) or the token and its catalog distance (v3, `O417 23.4 m`). Labels
+// never overlap one another or leave the image (builder/geometry/label_placement.h).
 //
 // The one home of the drawing: the release writes these images, the review sheets draw the same
 // ones, and both go through draw_annotated_view().
@@ -18,6 +20,7 @@
 #include <string>
 #include <vector>
 
+#include <nlohmann/json.hpp>
 #include <opencv2/core.hpp>
 
 #include "builder/layers/records.h"
@@ -26,17 +29,21 @@
 
 namespace covlm::views {
 
-// A box to draw, in source-image pixels, with its neutral token.
+// A box to draw, in source-image pixels, with its neutral token and its label's text.
 struct ViewBox {
   std::string token;
   cv::Rect2d box;
+  std::string text;  // what the label reads; empty: the token
 };
 
-// What a drawn label occupies, in output pixels (for tests and for the sheets' hit areas).
+// What a drawn label occupies, in output pixels: the release's record of each view
+// (cdqa_eval/views.jsonl), which the label reader of the validity report and the tests read.
 struct DrawnBox {
   std::string token;
-  cv::Rect box;    // the rectangle drawn (clipped to the image)
-  cv::Rect label;  // the filled token label, inside the image
+  std::string text;    // the label's text
+  cv::Rect box;        // the rectangle drawn (clipped to the image)
+  cv::Rect label;      // the filled label, inside the image; empty when it found no free place
+  bool leader = false; // the label sits away from the box, tied to it by a line
 };
 
 // The size an image of `source` pixels is resized to (Qwen2-VL's smart_resize): sides multiples
@@ -80,10 +87,17 @@ struct ViewObject {
   std::string token;  // neutral O#
   SourceView source = SourceView::Unmatched;
   std::string ego_label_token, infra_label_token;
+  double distance_m = 0;  // the catalog distance, printed on v3 labels
 };
 
-// The boxes of one view: ego (sources both, ego_only) or roadside (both, infra_only).
+// The boxes of one view: ego (sources both, ego_only) or roadside (both, infra_only), in the
+// objects' order (the catalog's, nearest first: the nearest get the first pick of label places).
+// Labels read the token, and with `rules.label_distance` its distance as answers print it.
 std::vector<ViewBox> view_boxes(const std::vector<ViewObject>& objects, const SideFiles& side, bool ego_view,
-                                cv::Size image_size);
+                                cv::Size image_size, const ViewRules& rules);
+
+// The view's record as JSON: {"size": [w, h], "labels": [{token, text, box, label, leader}]}
+// (rectangles as [x, y, w, h]); a label that found no place has "label": null.
+nlohmann::json drawn_json(cv::Size size, const std::vector<DrawnBox>& drawn);
 
 }  // namespace covlm::views

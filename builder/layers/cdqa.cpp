@@ -1,6 +1,7 @@
 #include "builder/layers/cdqa.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <map>
@@ -338,7 +339,8 @@ std::string relative_distance_answer(double d0, double d3, const CdqaRules& r) {
   return "Roughly the same";
 }
 
-std::vector<CatalogEntry> build_catalog(const std::vector<ObjectRecord>& objects, const CdqaRules& r) {
+std::vector<CatalogEntry> build_catalog(const std::string& sample_id, const std::vector<ObjectRecord>& objects,
+                                        const CdqaRules& r) {
   std::vector<int> idx;
   for (int i = 0; i < static_cast<int>(objects.size()); ++i) {
     const auto& o = objects[static_cast<size_t>(i)];
@@ -357,14 +359,34 @@ std::vector<CatalogEntry> build_catalog(const std::vector<ObjectRecord>& objects
     c.object_index = idx[k];
     out.push_back(std::move(c));
   }
+  if (r.token_scheme == TokenScheme::Sha256Mod900) assign_hash_tokens(sample_id, objects, out);
   return out;
+}
+
+void assign_hash_tokens(const std::string& sample_id, const std::vector<ObjectRecord>& objects,
+                        std::vector<CatalogEntry>& catalog) {
+  if (catalog.size() > kTokenSpace)
+    throw std::runtime_error("frame " + sample_id + ": " + std::to_string(catalog.size()) +
+                             " catalog-eligible objects, but the tokens O100-O999 name at most " +
+                             std::to_string(kTokenSpace) + " (the token space is full)");
+  std::vector<std::pair<uint64_t, size_t>> order;
+  for (size_t k = 0; k < catalog.size(); ++k)
+    order.push_back({hash_rank(sample_id, objects[static_cast<size_t>(catalog[k].object_index)].coop_token), k});
+  std::sort(order.begin(), order.end());
+  std::array<bool, kTokenSpace> taken{};
+  for (const auto& [h, k] : order) {
+    size_t n = static_cast<size_t>(h % kTokenSpace);
+    while (taken[n]) n = (n + 1) % kTokenSpace;  // the next free number, wrapping 999 -> 100
+    taken[n] = true;
+    catalog[k].token = "O" + std::to_string(100 + n);
+  }
 }
 
 FrameCdqa build_frame_cdqa(const FrameRecord& frame, const std::vector<ObjectRecord>& objects,
                            const PlanningTarget& plan, const TemplateSet& templates,
                            const Rules& rules) {
   FrameCdqa out;
-  out.catalog = build_catalog(objects, rules.cdqa);
+  out.catalog = build_catalog(frame.sample_id, objects, rules.cdqa);
   RuleInputs in{frame, objects, out.catalog, plan, rules.cdqa, {}, {}};
   for (int k = 0; k < in.n(); ++k)
     if (in.obj(k).source == SourceView::InfraOnly) in.infra_only.push_back(k);
@@ -403,9 +425,12 @@ FrameCdqa build_frame_cdqa(const FrameRecord& frame, const std::vector<ObjectRec
 
   // The evaluation bundle: the same catalog and questions under each roadside-input condition;
   // only the roadside image slot changes (the images and the shuffled donor are assigned at export).
+  // rules-v3 lists only what the ego side knows: a roadside-only object is named, with its
+  // distance, by the roadside view's labels and nowhere in the text.
   json catalog = json::array();
   for (int k = 0; k < in.n(); ++k) {
     const auto& o = in.obj(k);
+    if (rules.cdqa.catalog_ego_grounded_only && !ego_grounded(o.source)) continue;
     catalog.push_back({{"token", in.neutral(k)}, {"category", o.category},
                        {"position", {round1(o.x_lateral), round1(o.y_forward)}},
                        {"distance_m", round1(o.distance_m)}});
@@ -435,6 +460,7 @@ FrameCdqa build_frame_cdqa(const FrameRecord& frame, const std::vector<ObjectRec
               {"grounding_rule", templates.grounding_rule},
               {"response_rule", templates.response_rule}};
     if (rules.views.enabled) b["image_note"] = image_note(cond);
+    if (rules.cdqa.catalog_ego_grounded_only) b["catalog_scope"] = kEgoSideCatalog;
     out.bundles.push_back(std::move(b));
   }
   return out;

@@ -18,13 +18,28 @@
 namespace covlm {
 
 struct CatalogEntry {
-  std::string token;        // O1, O2, ... by distance
+  std::string token;        // O1, O2, ... by distance (v1/v2); O100-O999 by hash (v3)
   std::string released_id;  // E# (ego_only, both) or I# (infra_only), numbered by distance
   int object_index = 0;     // into the frame's ObjectRecords
 };
 
-// Catalog objects: both / ego_only / infra_only within the catalog range, nearest first.
-std::vector<CatalogEntry> build_catalog(const std::vector<ObjectRecord>& objects, const CdqaRules& r);
+// Catalog-eligible objects: both / ego_only / infra_only within the catalog range, nearest
+// first, with their tokens by the rules' scheme. Under rules-v3 the prompt lists only the
+// ego-grounded ones, but every eligible object has its token (the roadside view draws it).
+// Throws std::runtime_error naming the frame when v3's token space (900) is too small.
+std::vector<CatalogEntry> build_catalog(const std::string& sample_id, const std::vector<ObjectRecord>& objects,
+                                        const CdqaRules& r);
+
+// rules-v3 "Neutral tokens": in order of SHA-256("{sample_id}:{coop token}") (first 8 bytes,
+// big-endian) each object takes O(100 + h mod 900), or the next free number, wrapping 999 -> 100.
+inline constexpr size_t kTokenSpace = 900;
+void assign_hash_tokens(const std::string& sample_id, const std::vector<ObjectRecord>& objects,
+                        std::vector<CatalogEntry>& catalog);
+
+// A bundle's `catalog_scope` under rules-v3: the catalog lists only ego-grounded objects, and an
+// empty one reads kEmptyEgoSideCatalog.
+inline constexpr const char* kEgoSideCatalog = "ego_grounded";
+inline constexpr const char* kEmptyEgoSideCatalog = "(no ego-side object in this frame)";
 
 struct CdqaItem {
   std::string template_id;

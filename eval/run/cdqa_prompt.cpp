@@ -3,6 +3,8 @@
 #include <cstdio>
 #include <stdexcept>
 
+#include "builder/layers/cdqa.h"
+
 namespace covlm::evalrun {
 namespace {
 
@@ -33,7 +35,9 @@ std::string cdqa_prompt_text(const json& b, const std::string& where) {
   if (!t.empty()) t += "\n\n";
   t += "Object catalog (neutral tokens; position [x_lateral, y_forward] in metres from the ego vehicle, "
        "lateral positive to the right; current distance):\n";
-  if (catalog->empty()) t += "(no object in this frame)\n";
+  // rules-v3's catalog lists the ego side's objects only, and says so when there is none.
+  if (catalog->empty())
+    t += std::string(str(b, "catalog_scope") == kEgoSideCatalog ? kEmptyEgoSideCatalog : "(no object in this frame)") + "\n";
   for (const auto& o : *catalog) {
     t += str(o, "token") + ": " + str(o, "category");
     if (const auto p = o.find("position"); p != o.end() && p->is_array() && p->size() == 2)

@@ -132,7 +132,7 @@ Selected select_rows(const RunOptions& o) {
     const json d = r.value.value("decoding", json());
     if (!d.is_object())
       throw std::runtime_error(where(s.file, r.line) + ": field 'decoding': expected the decoding settings (an object; a release exported "
-                               "with rules-v1 has none: export it again with rules-v2)");
+                               "with rules-v1 has none: export it again with rules-v2 or later)");
     if (s.decoding.is_null()) s.decoding = d;
     else if (d != s.decoding)
       throw std::runtime_error(where(s.file, r.line) + ": field 'decoding': " + d.dump() + " differs from the first row's " +
@@ -159,7 +159,7 @@ std::vector<Job> cdqa_jobs(const RunOptions& o, const Selected& s, const Release
     const json images = r.value.value("images", json());
     if (!images.is_array() || images.empty())
       throw std::runtime_error(where(s.file, r.line) + ": field 'images': expected the files the condition shows (a rules-v1 release has "
-                               "no annotated views: export it again with rules-v2)");
+                               "no annotated views: export it again with rules-v2 or later)");
     for (const auto& p : images) {
       if (!p.is_string()) throw std::runtime_error(where(s.file, r.line) + ": field 'images': expected paths");
       j.images.push_back({existing(o.release / strip_prefix(p.get<std::string>(), rel.release_prefix), s.file, r.line, "images")});

@@ -1,5 +1,7 @@
 #include "review/sheet/sheet.h"
 
+#include "builder/geometry/label_placement.h"
+
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -68,17 +70,8 @@ ImU32 label_text_colour(ImU32 bg) {
   return luminance > 0.55f ? rgb(20, 20, 20) : rgb(255, 255, 255);
 }
 
-struct PlacedRect {
-  ImVec2 min, max;
-  bool overlaps(const PlacedRect& o) const {
-    return min.x < o.max.x && o.min.x < max.x && min.y < o.max.y && o.min.y < max.y;
-  }
-};
-
-// Box outlines first, then the labels, each put where it covers no other label: above the box,
-// above its right end, below it, inside its top; failing those, the nearest free row above or
-// below, tied to the box by a leader line. Busy scenes stack boxes tightly, and a label hidden
-// under another one names the wrong object.
+// Box outlines first, then the labels, each put where it covers no other label
+// (builder/geometry/label_placement.h, the placement the annotated views use too).
 void draw_boxes(ImDrawList& dl, const SheetRect& picture, const SheetTexture& tex,
                 const std::vector<SheetBox>& boxes) {
   // Image pixels to sheet pixels through the shown part (uv0-uv1) of the image.
@@ -119,46 +112,25 @@ void draw_boxes(ImDrawList& dl, const SheetRect& picture, const SheetTexture& te
     const bool visible = hi.x > picture.min.x && lo.x < picture.max.x && hi.y > picture.min.y && lo.y < picture.max.y;
     if (!box.label.empty() && visible) outlines.push_back({lo, hi, &box});
   }
-  std::vector<PlacedRect> placed;
   const ImVec2 pad(3, 1);
+  std::vector<placement::LabelRequest> requests;
   for (const Outline& o : outlines) {
+    const ImVec2 text = ImGui::CalcTextSize(o.box->label.c_str());
+    requests.push_back({{o.lo.x, o.lo.y, o.hi.x, o.hi.y}, text.x + 2 * pad.x, text.y + 2 * pad.y});
+  }
+  const auto placed =
+      placement::place_labels(requests, {picture.min.x, picture.min.y, picture.max.x, picture.max.y});
+  for (size_t i = 0; i < outlines.size(); ++i) {
+    if (!placed[i]) continue;  // no free place in the picture: better absent than over another label
+    const Outline& o = outlines[i];
     const ImU32 colour = box_source_colour(o.box->source);
-    const char* label = o.box->label.c_str();
-    const ImVec2 text = ImGui::CalcTextSize(label);
-    const float tab_w = text.x + 2 * pad.x, tab_h = text.y + 2 * pad.y;
-    auto at = [&](float x, float y) {
-      x = std::clamp(x, picture.min.x, std::max(picture.min.x, picture.max.x - tab_w));
-      y = std::clamp(y, picture.min.y, std::max(picture.min.y, picture.max.y - tab_h));
-      return PlacedRect{ImVec2(std::floor(x), std::floor(y)), ImVec2(std::floor(x) + tab_w, std::floor(y) + tab_h)};
-    };
-    auto is_free = [&](const PlacedRect& r) {
-      return std::none_of(placed.begin(), placed.end(), [&](const PlacedRect& p) { return p.overlaps(r); });
-    };
-    const PlacedRect candidates[] = {at(o.lo.x, o.lo.y - tab_h), at(o.hi.x - tab_w, o.lo.y - tab_h),
-                                     at(o.lo.x, o.hi.y), at(o.lo.x, o.lo.y)};
-    std::optional<PlacedRect> chosen;
-    for (const PlacedRect& c : candidates)
-      if (is_free(c)) {
-        chosen = c;
-        break;
-      }
-    bool leader = false;
-    for (int step = 1; !chosen && step < 40; ++step) {
-      const float dy = tab_h * static_cast<float>((step + 1) / 2) * (step % 2 ? -1.0f : 1.0f);
-      const PlacedRect c = at(o.lo.x, o.lo.y - tab_h + dy);
-      if (is_free(c)) {
-        chosen = c;
-        leader = true;
-      }
-    }
-    const PlacedRect tab = chosen.value_or(candidates[0]);
-    placed.push_back(tab);
-    if (leader) {
-      const ImVec2 from(tab.min.x + 1, tab.max.y < o.lo.y ? tab.max.y : tab.min.y);
+    const placement::Rect& tab = placed[i]->label;
+    if (placed[i]->leader) {
+      const ImVec2 from(tab.x0 + 1, tab.y1 < o.lo.y ? tab.y1 : tab.y0);
       dl.AddLine(from, o.lo, colour, 1.0f);
     }
-    dl.AddRectFilled(tab.min, tab.max, colour);
-    dl.AddText(ImVec2(tab.min.x + pad.x, tab.min.y + pad.y), label_text_colour(colour), label);
+    dl.AddRectFilled(ImVec2(tab.x0, tab.y0), ImVec2(tab.x1, tab.y1), colour);
+    dl.AddText(ImVec2(tab.x0 + pad.x, tab.y0 + pad.y), label_text_colour(colour), o.box->label.c_str());
   }
   dl.PopClipRect();
 }

@@ -19,6 +19,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "builder/checks/checks.h"
+#include "builder/paths.h"
 #include "db/drafts_db.h"
 #include "review/sheet/offscreen.h"
 #include "review/sheet/sheet_history.h"
@@ -142,16 +143,14 @@ cv::Mat decode_image(const fs::path& file, std::string& problem, uint64_t& decod
 // label file is a problem line: the sheet then shows the raw images with boxes.
 void add_annotated_views(FrameSheetInputs& in, const fs::path& spd_root, const FrameRecord& fr, const Rules* rules) {
   if (!rules || !rules->views.enabled || in.ego.empty()) return;
-  std::vector<views::ViewObject> objects;
-  for (const auto& o : in.context->catalog)
-    objects.push_back({o.token, o.record->source, o.record->ego_label_token, o.record->infra_label_token});
+  const auto objects = view_objects(*in.context);
   try {
     const auto ego = views::read_side_files(spd_root, true, fr.vehicle_frame);
-    in.ego_view = views::draw_annotated_view(in.ego, views::view_boxes(objects, ego, true, in.ego.size()), rules->views);
+    in.ego_view = views::draw_annotated_view(in.ego, views::view_boxes(objects, ego, true, in.ego.size(), rules->views), rules->views);
     if (!in.roadside.empty()) {
       const auto road = views::read_side_files(spd_root, false, fr.infra_frame);
       in.roadside_view =
-          views::draw_annotated_view(in.roadside, views::view_boxes(objects, road, false, in.roadside.size()), rules->views);
+          views::draw_annotated_view(in.roadside, views::view_boxes(objects, road, false, in.roadside.size(), rules->views), rules->views);
     }
   } catch (const std::exception& e) {
     in.ego_view.release();
@@ -452,10 +451,16 @@ void FrameSheetCache::clear() {
   frames_db_.clear();
 }
 
-const Rules* FrameSheetCache::rules() {
+const Rules* FrameSheetCache::rules(db::WorkDb* db) {
+  if (db && rules_db_ != db->conn().path()) {
+    rules_.reset();
+    rules_db_ = db->conn().path();
+  }
   if (!rules_) {
     try {
-      rules_.emplace(load_rules(default_rules_path()));
+      const std::string version = db ? db->meta("rules_version").value_or("") : std::string();
+      const fs::path built_with = templates_dir() / (version + ".json");
+      rules_.emplace(load_rules(!version.empty() && fs::exists(built_with) ? built_with : default_rules_path()));
     } catch (const std::exception&) {
       rules_.emplace(std::nullopt);
     }
@@ -501,7 +506,7 @@ const FrameSheetInputs& FrameSheetCache::frame(db::WorkDb& db, const fs::path& s
     bad_images_.push_back(*p);
     if (log_) std::fprintf(log_, "image %s\n", p->c_str());
   }
-  add_annotated_views(*in, spd_root, fr, rules());
+  add_annotated_views(*in, spd_root, fr, rules(&db));
   ++frames_loaded_;
   entries_.emplace_front(sample_id, std::move(in));
   while (entries_.size() > capacity_) entries_.pop_back();
@@ -575,7 +580,7 @@ SheetData sheet_for_item(FrameSheetCache& cache, db::WorkDb& db, const fs::path&
     static const char* kParts[] = {"scene_overview", "critical_objects_v2x", "decision_reasoning"};
     static const char* kDefaultHeadings[] = {"Part 1 - Scene overview", "Part 2 - V2X-aware critical objects",
                                              "Part 3 - Decision reasoning"};
-    const Rules* rules = cache.rules();
+    const Rules* rules = cache.rules(&db);
     IdList l4;
     for (size_t i = 0; i < 3; ++i) {
       std::string heading = kDefaultHeadings[i];

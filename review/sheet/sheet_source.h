@@ -54,9 +54,11 @@ class FrameSheetCache {
   // Loads on a miss. `spd_root` is where the frame's image and label paths are relative to.
   const FrameSheetInputs& frame(db::WorkDb& db, const std::filesystem::path& spd_root,
                                 const std::string& sample_id);
-  // The rules (for L4's critical objects), loaded once from the default rules file; null if it
-  // cannot be read (the sheet then lists no critical objects rather than failing).
-  const Rules* rules();
+  // The rules (for L4's critical objects and the annotated views), loaded once per database:
+  // the templates' file of the version the database was built with (its `rules_version`), else
+  // the default rules file; null if it cannot be read (the sheet then lists no critical objects
+  // and shows raw images rather than failing).
+  const Rules* rules(db::WorkDb* db = nullptr);
 
   // Sheets show the annotated views (what the model saw) unless raw images are asked for; then
   // the camera images with the reviewer's boxes (released ids, colours by source).
@@ -77,6 +79,7 @@ class FrameSheetCache {
   std::string frames_db_;                     // the work database `frames_` was read from
   std::map<std::string, FrameRecord> frames_;  // sample id -> frame, read once per database
   std::optional<std::optional<Rules>> rules_;  // outer: tried; inner: loaded
+  std::string rules_db_;                       // the database rules_ was chosen for
   uint64_t images_decoded_ = 0, frames_loaded_ = 0;
   bool raw_images_ = false;
   std::vector<std::string> bad_images_;

@@ -263,6 +263,8 @@ BuildReport run_build(const BuildOptions& o) {
     if (!s) throw std::runtime_error("unknown stage '" + name + "' (expected " + known + ")");
     any_rule_stage |= s->run != nullptr;
   }
+  // A bad rules file is refused before anything is written, the lock file included.
+  if (any_rule_stage) (void)load_rules(o.rules_file.empty() ? default_rules_path() : o.rules_file);
   // One writer for the whole run: two builds interleaving their stages on one database left
   // rows of one build's stage deleted by the other's (and marked done).
   const db::WriterLock lock(o.work_db, o.wait);

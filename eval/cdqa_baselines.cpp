@@ -497,7 +497,9 @@ std::string format_baselines_markdown(const BaselineReport& r) {
     std::snprintf(b, sizeof b, "%.1f", v);
     return std::string(b);
   };
-  std::string md = "Text-only baselines (accuracy %, eligible items; never an image)\n\n| strategy | condition |";
+  std::string md =
+      "Validity report (accuracy %, eligible items): the text-only strategies never see an image; label_reader "
+      "reads the labels drawn on the images each condition shows\n\n| strategy | condition |";
   const auto tasks = all_tasks();
   for (auto t : tasks) md += " " + std::string(t) + " |";
   md += " Overall |\n|---|---|";

@@ -55,7 +55,7 @@ TEST(AnnotatedViews, BudgetSizeIsSmartResize) {
 TEST(AnnotatedViews, BoxDrawnAtItsResizedPositionWithALegibleLabelAbove) {
   const cv::Mat src(1080, 1920, CV_8UC3, cv::Scalar(40, 40, 40));
   std::vector<views::DrawnBox> drawn;
-  const cv::Mat out = views::draw_annotated_view(src, {{"O7", cv::Rect2d(400, 300, 300, 150)}}, view_rules(), &drawn);
+  const cv::Mat out = views::draw_annotated_view(src, {{"O7", cv::Rect2d(400, 300, 300, 150), "O7 12.5 m"}}, view_rules(), &drawn);
   ASSERT_EQ(out.size(), cv::Size(1344, 768));
   ASSERT_EQ(drawn.size(), 1u);
   const double sx = 1344.0 / 1920, sy = 768.0 / 1080;
@@ -81,7 +81,7 @@ TEST(AnnotatedViews, BoxDrawnAtItsResizedPositionWithALegibleLabelAbove) {
 TEST(AnnotatedViews, LabelsStayInsideTheImage) {
   const cv::Mat src(1080, 1920, CV_8UC3, cv::Scalar(0, 0, 0));
   std::vector<views::DrawnBox> drawn;
-  views::draw_annotated_view(src, {{"O12", cv::Rect2d(1900, 0, 20, 50)}, {"O3", cv::Rect2d(-50, -20, 100, 100)}},
+  views::draw_annotated_view(src, {{"O12", cv::Rect2d(1900, 0, 20, 50), ""}, {"O3", cv::Rect2d(-50, -20, 100, 100), ""}},
                              view_rules(), &drawn);
   ASSERT_EQ(drawn.size(), 2u);
   const cv::Rect image(0, 0, 1344, 768);
@@ -119,17 +119,23 @@ TEST(AnnotatedViews, ObjectsAreDrawnOnTheViewsThatSeeThem) {
   s.lidar_labels["i"] = lidar_label("i", 25, -3);
   s.lidar_labels["b"] = lidar_label("b", 15, 3);
   const std::vector<views::ViewObject> objects = {
-      {"O1", SourceView::EgoOnly, "e", ""},
-      {"O2", SourceView::InfraOnly, "", "i"},
-      {"O3", SourceView::Both, "b", "b"},
+      {"O1", SourceView::EgoOnly, "e", "", 20.0},
+      {"O2", SourceView::InfraOnly, "", "i", 25.2},
+      {"O3", SourceView::Both, "b", "b", 15.3},
   };
   auto tokens = [](const std::vector<ViewBox>& b) {
     std::vector<std::string> t;
     for (const auto& x : b) t.push_back(x.token);
     return t;
   };
-  EXPECT_EQ(tokens(views::view_boxes(objects, s, true, {1920, 1080})), (std::vector<std::string>{"O1", "O3"}));
-  EXPECT_EQ(tokens(views::view_boxes(objects, s, false, {1920, 1080})), (std::vector<std::string>{"O2", "O3"}));
+  EXPECT_EQ(tokens(views::view_boxes(objects, s, true, {1920, 1080}, view_rules())), (std::vector<std::string>{"O1", "O3"}));
+  const auto road = views::view_boxes(objects, s, false, {1920, 1080}, view_rules());
+  EXPECT_EQ(tokens(road), (std::vector<std::string>{"O2", "O3"}));
+  // rules-v3 labels read token and catalog distance; v2's the token only.
+  EXPECT_EQ(road[0].text, "O2 25.2 m");
+  ViewRules v2 = view_rules();
+  v2.label_distance = false;
+  EXPECT_EQ(views::view_boxes(objects, s, false, {1920, 1080}, v2)[0].text, "O2");
 }
 
 TEST(AnnotatedViews, BlankIsBlackAndEncodingIsDeterministic) {
@@ -142,7 +148,7 @@ TEST(AnnotatedViews, BlankIsBlackAndEncodingIsDeterministic) {
   EXPECT_EQ(jpg, views::blank_jpeg({1344, 768}, view_rules().jpeg_quality));
   cv::Mat noise(300, 400, CV_8UC3);
   cv::randu(noise, 0, 255);
-  const cv::Mat a = views::draw_annotated_view(noise, {{"O1", cv::Rect2d(10, 10, 50, 50)}}, view_rules());
+  const cv::Mat a = views::draw_annotated_view(noise, {{"O1", cv::Rect2d(10, 10, 50, 50), ""}}, view_rules());
   EXPECT_EQ(views::encode_jpeg(a, 90), views::encode_jpeg(a.clone(), 90));
 }
 

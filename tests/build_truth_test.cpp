@@ -364,7 +364,7 @@ TEST(BuildTruth, StatsAndL1FilesHaveThePublicFieldNames) {
     EXPECT_TRUE(o.contains(k)) << k;
   for (const char* k : {"local_x", "local_y", "distance_m"}) EXPECT_TRUE(o["ego_relative"].contains(k)) << k;
   EXPECT_TRUE(std::set<std::string>({"ego_only", "both", "infra_only", "unknown"}).count(o["visibility_source"]));
-  EXPECT_EQ(p["provenance"]["rules_version"], "rules-v2");
+  EXPECT_EQ(p["provenance"]["rules_version"], "rules-v3");
   const auto m = nlohmann::json::parse(std::ifstream(out / "l1_motion_refined" / (f.sample_id + ".json")));
   const auto& r = m["objects_refined"][0];
   for (const char* k : {"object_index", "track_id", "motion_state_refined", "heading_refined", "smoothed_speed_mps",

@@ -35,8 +35,8 @@ synth::SynthOptions eval_tree() {
   o.seed = 7;
   o.sequences = 4;
   o.frames = 120;
-  o.width = 320;
-  o.height = 192;
+  o.width = 640;  // room for every rules-v3 label (the label reader reads them all)
+  o.height = 360;
   o.images = synth::ImageMode::KeyFrames;
   return o;
 }

@@ -96,8 +96,9 @@ synth::SynthOptions release_tree_options() {
   o.seed = 2;
   o.sequences = 3;
   o.frames = 80;
-  o.width = 320;
-  o.height = 192;
+  // rules-v3 labels ("O417 23.4 m", 16 px text) of a busy frame need about this much room.
+  o.width = 640;
+  o.height = 360;
   o.images = synth::ImageMode::KeyFrames;
   return o;
 }

@@ -22,7 +22,8 @@ std::filesystem::path drafted_work_db(const std::string& key, const synth::Synth
 
 // The release tests' tree: three sequences, two train (0000, 0001) and one val (0003), so train
 // can have shuffled controls and val cannot; 80 frames, since shorter sequences end before the
-// ego nears the intersection; small key-frame images for the annotated views.
+// ego nears the intersection; 640x360 key-frame images, the smallest whose annotated views hold
+// every rules-v3 label of a busy frame.
 synth::SynthOptions release_tree_options();
 
 // The review tests' tree ("review-sheets" in the tree cache): one sequence of 40 frames with

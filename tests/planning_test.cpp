@@ -103,7 +103,7 @@ TEST(Planning, CommandAliasesParse) {
 
 TEST(Rules, LoadsDefaultsAndHashes) {
   const Rules& r = rules();
-  EXPECT_EQ(r.version, "rules-v2");
+  EXPECT_EQ(r.version, "rules-v3");
   EXPECT_EQ(r.sha256.size(), 64u);
   EXPECT_DOUBLE_EQ(r.evidence.match_radius_m, 3.0);
   EXPECT_EQ(r.l4.part_headings.size(), 3u);

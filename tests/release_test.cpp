@@ -172,7 +172,7 @@ TEST(Release, WithEveryItemPendingOnlyTheRuleComputedFilesAreWritten) {
   for (const char* f : {"index.jsonl", "index_provenance.jsonl", "splits/train.txt", "splits/val.txt",
                         "cdqa_eval/prompts.jsonl", "cdqa_eval/references.jsonl", "cp_eval/prompts.jsonl",
                         "cp_eval/references.jsonl", "controls/shuffled.json", "stats/validation.json",
-                        "manifest.json", "templates/rules-v2.json"})
+                        "manifest.json", "templates/rules-v3.json"})
     EXPECT_TRUE(fs::is_regular_file(o.out / f)) << f;
   EXPECT_EQ(std::distance(fs::directory_iterator(o.out / "l1_perception"), fs::directory_iterator()), r.frames);
 
@@ -540,7 +540,7 @@ TEST(Release, L3FilesAndEvaluationFilesFollowTheDatabase) {
   EXPECT_EQ(v["consistency_checks"]["future_exclusion"]["passed"], r.l2 + r.l3 + r.l4);
   // The templates copies are the files the database recorded.
   const auto meta = w.all_meta();
-  EXPECT_EQ(sha256_file_hex(o.out / "templates/rules-v2.json"), meta.at("rules_sha256"));
+  EXPECT_EQ(sha256_file_hex(o.out / "templates/rules-v3.json"), meta.at("rules_sha256"));
   EXPECT_EQ(sha256_file_hex(o.out / "templates/cdqa-eval-bundle-v1.json"), meta.at("eval_bundle_sha256"));
   EXPECT_EQ(sha256_file_hex(o.out / "templates/draft-prompts-v1.json"), meta.at("prompts_sha256"));
 }
@@ -718,7 +718,7 @@ TEST(Release, TheManifestListsEveryOtherFileWithItsHash) {
   const json& p = m["provenance"];
   db::WorkDb w(work_db());
   EXPECT_EQ(p["files_used"]["rules"]["sha256"], w.meta("rules_sha256").value());
-  EXPECT_EQ(p["files_used"]["rules"]["version"], "rules-v2");
+  EXPECT_EQ(p["files_used"]["rules"]["version"], "rules-v3");
   EXPECT_EQ(p["files_used"]["cdqa_templates"]["sha256"], w.meta("templates_sha256").value());
   EXPECT_EQ(p["files_used"]["draft_prompts"]["version"], w.meta("prompts_version").value());
   EXPECT_EQ(p["drafters"], json::array({"offline"}));

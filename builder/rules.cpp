@@ -22,6 +22,7 @@ using json = nlohmann::json;
 struct Reader {
   std::string file;
   mutable std::set<std::string> read;
+  std::string version_name;  // the file's version, once known
 
   [[noreturn]] void fail(const std::string& field, const std::string& what) const {
     throw RulesError(file + ": field '" + field + "': " + what);
@@ -76,7 +77,6 @@ struct Reader {
       if (it->is_object()) refuse_unread(*it, field);
     }
   }
-  std::string version_name;
   std::vector<std::string> strings(const json& obj, const std::string& parent, const char* key) const {
     const json& v = at(obj, parent, key);
     if (!v.is_array()) fail(parent + "." + key, "expected an array of strings");

@@ -209,7 +209,9 @@ TEST(CatalogV3, ListsOnlyEgoGroundedObjectsAndNoTextCountsTheOthers) {
     EXPECT_EQ(b["catalog_scope"], kEgoSideCatalog);
     // No roadside-only token in the bundle's text but O_r, which its question names.
     for (const auto& t : infra)
-      if (t != o_r) EXPECT_EQ(b.dump().find(t), std::string::npos) << t;
+      if (t != o_r) {
+        EXPECT_EQ(b.dump().find(t), std::string::npos) << t;
+      }
   }
   // The references still list every roadside-only object.
   std::set<std::string> answer;

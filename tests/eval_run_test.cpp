@@ -185,12 +185,16 @@ TEST(EvalRun, LabelReaderAsAModelScoresWhatTheValidityReportSays) {
   for (const char* cond : {"valid", "ego_only", "blank", "shuffled"}) {
     for (const char* task : {"roadside_only_objects", "nearest_roadside_distance"}) {
       const double got = c[cond]["objective"][task]["acc_pct"].get<double>();
-      if (std::string(cond) == "valid") EXPECT_GE(got, 95.0) << cond << " " << task;
-      else EXPECT_LE(got, 15.0) << cond << " " << task;
+      if (std::string(cond) == "valid") {
+        EXPECT_GE(got, 95.0) << cond << " " << task;
+      } else {
+        EXPECT_LE(got, 15.0) << cond << " " << task;
+      }
       for (const auto& row : validity["rows"])
         if (row["strategy"] == "label_reader" && row["condition"] == cond &&
-            row["chosen"][task].get<std::string>().rfind("constant", 0) != 0)
+            row["chosen"][task].get<std::string>().rfind("constant", 0) != 0) {
           EXPECT_NEAR(got, row["task_pct"][task].get<double>(), 0.01) << cond << " " << task;
+        }
     }
   }
 }

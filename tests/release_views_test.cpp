@@ -284,7 +284,9 @@ TEST(ReleaseViews, ViewRecordsMatchTheImagesAndNoLabelsOverlap) {
     for (const auto& l : by_image.at("cdqa_eval/images/" + sid + ".ego.jpg")["labels"])
       EXPECT_TRUE(catalog.count(l["token"])) << sid << " ego view draws " << l["token"];
     for (const auto& l : by_image.at("cdqa_eval/images/" + sid + ".roadside.jpg")["labels"])
-      if (!catalog.count(l["token"])) EXPECT_TRUE(roadside_only[sid].count(l["token"])) << sid << " " << l.dump();
+      if (!catalog.count(l["token"])) {
+        EXPECT_TRUE(roadside_only[sid].count(l["token"])) << sid << " " << l.dump();
+      }
   }
 }
 
@@ -310,7 +312,9 @@ TEST(ReleaseViews, V2ReleaseStillBuildsAndHonestlyFails) {
   const auto prompts = read_jsonl(o.out / "cdqa_eval/prompts.jsonl");
   ASSERT_FALSE(prompts.empty());
   EXPECT_FALSE(prompts[0].contains("catalog_scope"));
-  if (!prompts[0]["catalog"].empty()) EXPECT_EQ(prompts[0]["catalog"][0]["token"], "O1");
+  if (!prompts[0]["catalog"].empty()) {
+    EXPECT_EQ(prompts[0]["catalog"][0]["token"], "O1");
+  }
 }
 
 // A copy of the tree with one of an evaluation frame's source images cut short or removed.

@@ -215,6 +215,16 @@ cv::Mat draw_annotated_view(const cv::Mat& source, const std::vector<ViewBox>& b
   }
   const auto placed = placement::place_labels(
       requests, {0, 0, static_cast<float>(size.width), static_cast<float>(size.height)});
+  // Leader lines before any label, so that no line crosses a label's text.
+  for (size_t i = 0; i < items.size(); ++i) {
+    if (!placed[i] || !placed[i]->leader) continue;
+    const placement::Rect& p = placed[i]->label;
+    const cv::Rect& r = items[i].r;
+    // From the label's edge nearest the box to the box's top-left corner.
+    const cv::Point from(static_cast<int>(p.x0) + 1, static_cast<int>(p.y1) <= r.y ? static_cast<int>(p.y1) - 1
+                                                                                   : static_cast<int>(p.y0));
+    cv::line(out, from, r.tl(), colour, 1, cv::LINE_8);
+  }
   for (size_t i = 0; i < items.size(); ++i) {
     const Item& it = items[i];
     DrawnBox d{it.b->token, it.text, it.r, {}, false};
@@ -224,10 +234,6 @@ cv::Mat draw_annotated_view(const cv::Mat& source, const std::vector<ViewBox>& b
                            static_cast<int>(p.height()));
       d.label = label;
       d.leader = placed[i]->leader;
-      if (d.leader) {  // from the label's edge nearest the box to the box's top-left corner
-        const cv::Point from(label.x + 1, label.y + label.height <= it.r.y ? label.y + label.height : label.y);
-        cv::line(out, from, it.r.tl(), colour, 1, cv::LINE_8);
-      }
       cv::rectangle(out, label, colour, cv::FILLED, cv::LINE_8);
       cv::putText(out, it.text, {label.x + kLabelPad, label.y + kLabelPad + it.ts.height}, kFont, scale,
                   cv::Scalar(0, 0, 0), kTextThickness, cv::LINE_AA);

@@ -120,15 +120,18 @@ void draw_boxes(ImDrawList& dl, const SheetRect& picture, const SheetTexture& te
   }
   const auto placed =
       placement::place_labels(requests, {picture.min.x, picture.min.y, picture.max.x, picture.max.y});
+  // Leader lines before any label, so that no line crosses a label's text.
+  for (size_t i = 0; i < outlines.size(); ++i) {
+    if (!placed[i] || !placed[i]->leader) continue;
+    const placement::Rect& tab = placed[i]->label;
+    const ImVec2 from(tab.x0 + 1, tab.y1 < outlines[i].lo.y ? tab.y1 : tab.y0);
+    dl.AddLine(from, outlines[i].lo, box_source_colour(outlines[i].box->source), 1.0f);
+  }
   for (size_t i = 0; i < outlines.size(); ++i) {
     if (!placed[i]) continue;  // no free place in the picture: better absent than over another label
     const Outline& o = outlines[i];
     const ImU32 colour = box_source_colour(o.box->source);
     const placement::Rect& tab = placed[i]->label;
-    if (placed[i]->leader) {
-      const ImVec2 from(tab.x0 + 1, tab.y1 < o.lo.y ? tab.y1 : tab.y0);
-      dl.AddLine(from, o.lo, colour, 1.0f);
-    }
     dl.AddRectFilled(ImVec2(tab.x0, tab.y0), ImVec2(tab.x1, tab.y1), colour);
     dl.AddText(ImVec2(tab.x0 + pad.x, tab.y0 + pad.y), label_text_colour(colour), o.box->label.c_str());
   }

@@ -96,7 +96,7 @@ TEST(CdqaBaselines, LabelReaderAnswersFromTheViewsAndQuestionTokensDoNot) {
   for (int f = 0; f < frames; ++f) {
     const std::string sample = "val_" + std::to_string(100 + f);
     const std::string donor = "val_" + std::to_string(100 + (f + 1) % frames);
-    const json catalog = json::array({{{"token", tok(f, 0)}, {"category", "car"}, {"distance_m", 12.0}, {"position", {0.0, 12.0}}}});
+    const json catalog = json::array({{{"token", tok(f, 0)}, {"category", "car"}, {"distance_m", 12.5}, {"position", {0.0, 12.5}}}});
     // Frame f has one roadside-only object in frame 0, three elsewhere; O_r is the farthest.
     const int n_ro = f == 0 ? 1 : 3;
     json roadside_labels = json::array(), answer = json::array();
@@ -107,10 +107,10 @@ TEST(CdqaBaselines, LabelReaderAnswersFromTheViewsAndQuestionTokensDoNot) {
       answer.push_back(tok(f, k));
     }
     // The ego-grounded object is drawn on the roadside view too (source both).
-    roadside_labels.push_back({{"token", tok(f, 0)}, {"text", tok(f, 0) + " 12.0 m"}, {"box", {9, 9, 5, 5}}, {"label", {9, 9, 5, 5}}, {"leader", false}});
+    roadside_labels.push_back({{"token", tok(f, 0)}, {"text", tok(f, 0) + " 12.5 m"}, {"box", {9, 9, 5, 5}}, {"label", {9, 9, 5, 5}}, {"leader", false}});
     views += json{{"image", "cdqa_eval/images/" + sample + ".roadside.jpg"}, {"labels", roadside_labels}}.dump() + "\n";
     views += json{{"image", "cdqa_eval/images/" + sample + ".ego.jpg"},
-                  {"labels", {{{"token", tok(f, 0)}, {"text", tok(f, 0) + " 12.0 m"}, {"box", {9, 9, 5, 5}}, {"label", {9, 9, 5, 5}}, {"leader", false}}}}}
+                  {"labels", {{{"token", tok(f, 0)}, {"text", tok(f, 0) + " 12.5 m"}, {"box", {9, 9, 5, 5}}, {"label", {9, 9, 5, 5}}, {"leader", false}}}}}
                  .dump() +
              "\n";
     const std::string dir = "p/cdqa_eval/images/";

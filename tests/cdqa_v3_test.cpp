@@ -124,7 +124,7 @@ TEST(RulesV3, BadRulesFileIsAUsageErrorAndWritesNothing) {
   const fs::path dir = testing::temp_dir("rules-v3-cli");
   std::ofstream(dir / "bad.json") << j.dump();
   int rc = 0;
-  const std::string out = testing::run_covlm("build --spd " + (dir / "nowhere").string() + " --work " +
+  const std::string out = testing::run_covlm("build --spd " + dir.string() + " --work " +
                                                  (dir / "work.db").string() + " --rules " + (dir / "bad.json").string(),
                                              &rc);
   EXPECT_EQ(rc, 2) << out;

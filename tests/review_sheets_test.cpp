@@ -18,6 +18,9 @@
 
 #include "builder/build.h"
 #include "builder/frame/frame_context.h"
+#include "builder/layers/annotated_views.h"
+#include "builder/paths.h"
+#include "builder/rules.h"
 #include "db/drafts_db.h"
 #include "db/review_db.h"
 #include "db/work_db.h"
@@ -229,10 +232,25 @@ TEST_F(ReviewSheets, ItemSheetsShowTheSourcePicturesAndText) {
   std::sort(expected.begin(), expected.end());
   EXPECT_EQ(png_names(o.out), expected);
 
-  const cv::Mat ego = cv::imread((spd_root() / f.ego_image).string(), cv::IMREAD_COLOR);
+  const cv::Mat ego_raw = cv::imread((spd_root() / f.ego_image).string(), cv::IMREAD_COLOR);
   const cv::Mat road = cv::imread((spd_root() / f.infra_image).string(), cv::IMREAD_COLOR);
-  ASSERT_FALSE(ego.empty());
+  ASSERT_FALSE(ego_raw.empty());
   ASSERT_FALSE(road.empty());
+  // The sheets show the annotated views the model saw; rules-v3's labels ("O417 23.4 m") cover
+  // much of a small picture, so the expectation is the toolkit's own drawing of them.
+  const Rules rules = load_rules(default_rules_path());
+  cv::Mat ego, road_view;
+  {
+    db::WorkDb w(path);
+    const auto ctx = load_frame_context(w, f);
+    const auto objects = view_objects(*ctx);
+    ego = views::draw_annotated_view(
+        ego_raw, views::view_boxes(objects, views::read_side_files(spd_root(), true, f.vehicle_frame), true, ego_raw.size(), rules.views),
+        rules.views);
+    road_view = views::draw_annotated_view(
+        road, views::view_boxes(objects, views::read_side_files(spd_root(), false, f.infra_frame), false, road.size(), rules.views),
+        rules.views);
+  }
   const SheetLayout L = sheet_layout(ImVec2(1600, 900));
   const SheetRect ego_pic = letterbox(L.ego_area, ego.cols, ego.rows);
   const SheetRect road_pic = letterbox(L.roadside_area, road.cols, road.rows);
@@ -243,7 +261,7 @@ TEST_F(ReviewSheets, ItemSheetsShowTheSourcePicturesAndText) {
     ASSERT_EQ(sheet.cols, 1600) << name;
     ASSERT_GE(sheet.rows, 900) << name;  // taller when the catalog needs it
     EXPECT_GT(matching_share(sheet, ego_pic, ego), 0.85) << name;
-    EXPECT_GT(matching_share(sheet, road_pic, road), 0.85) << name;
+    EXPECT_GT(matching_share(sheet, road_pic, road_view), 0.85) << name;
     // The comparison tells the two pictures apart.
     EXPECT_LT(matching_share(sheet, ego_pic, road), 0.5) << name;
     const int x = static_cast<int>((L.text_panel.max.x + L.details_panel.min.x) / 2);

@@ -264,6 +264,8 @@ BuildReport run_build(const BuildOptions& o) {
     if (!s) throw std::runtime_error("unknown stage '" + name + "' (expected " + known + ")");
     any_rule_stage |= s->run != nullptr;
   }
+  // A bad rules file is refused before anything is written, the lock file included.
+  if (any_rule_stage) (void)load_rules(o.rules_file.empty() ? default_rules_path() : o.rules_file);
   // One writer for the whole run: two builds interleaving their stages on one database left
   // rows of one build's stage deleted by the other's (and marked done).
   const db::WriterLock lock(o.work_db, o.wait);
@@ -392,6 +394,7 @@ void run_rule_stages(const BuildOptions& o, BuildReport& report, bool& committed
     if (meta_written) return;
     wdb.set_meta("toolkit_version", kToolkitVersion);
     wdb.set_meta("rules_version", rules.version);
+    wdb.set_meta("rules_file", std::filesystem::path(rules.path).filename().string());
     wdb.set_meta("rules_sha256", rules.sha256);
     wdb.set_meta("split_file", split.path);
     wdb.set_meta("split_sha256", split.sha256);

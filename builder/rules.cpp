@@ -7,6 +7,7 @@
 #include <stdexcept>
 
 #include "builder/paths.h"
+#include "builder/spd/types.h"
 #include "builder/util/sha256.h"
 
 namespace covlm {
@@ -122,6 +123,30 @@ void load_v2_fields(const Reader& r, const json& j, Rules& rules) {
   if (dr.max_new_tokens < 1) r.fail("evaluation_decoding.max_new_tokens", "expected a positive integer");
 }
 
+// rules-v3's motion fields (the map rule's evidence.motion.queue_lane_types and
+// never_queued_classes, and stopped_max_window_displacement_m): refused in a v1 or v2 file,
+// required from v3 on.
+void load_motion_v3_fields(const Reader& r, const json& mo, Rules& rules) {
+  static constexpr std::array<const char*, 3> kKeys = {"queue_lane_types", "never_queued_classes",
+                                                       "stopped_max_window_displacement_m"};
+  if (rules.version == "rules-v1" || rules.version == "rules-v2") {
+    for (const char* k : kKeys)
+      if (mo.contains(k))
+        r.fail(std::string("evidence.motion.") + k, "not a " + rules.version + " field (the map rule came with rules-v3)");
+    return;
+  }
+  auto& m = rules.evidence.motion;
+  m.queue_lane_types = r.strings(mo, "evidence.motion", "queue_lane_types");
+  if (m.queue_lane_types.empty()) r.fail("evidence.motion.queue_lane_types", "expected at least one lane type");
+  m.never_queued_classes = r.strings(mo, "evidence.motion", "never_queued_classes");
+  for (const auto& c : m.never_queued_classes)
+    if (!spd::parse_class(c))
+      r.fail("evidence.motion.never_queued_classes", "unknown SPD class '" + c + "'");
+  m.stopped_max_window_displacement_m = r.number(mo, "evidence.motion", "stopped_max_window_displacement_m");
+  if (m.stopped_max_window_displacement_m < 0)
+    r.fail("evidence.motion.stopped_max_window_displacement_m", "expected a non-negative number");
+}
+
 }  // namespace
 
 std::filesystem::path default_rules_path() { return templates_dir() / "rules-v2.json"; }
@@ -187,6 +212,7 @@ Rules load_rules(const std::filesystem::path& path) {
   mor.parked_max_track_displacement_m = r.number(mo, "evidence.motion", "parked_max_track_displacement_m");
   mor.turning_min_yaw_change_deg = r.number(mo, "evidence.motion", "turning_min_yaw_change_deg");
   mor.moving_slowly_max_speed_mps = r.number(mo, "evidence.motion", "moving_slowly_max_speed_mps");
+  load_motion_v3_fields(r, mo, rules);
   const json& hd = r.at(e, "evidence", "heading");
   er.heading_same_max_deg = r.number(hd, "evidence.heading", "same_max_deg");
   er.heading_opposite_min_deg = r.number(hd, "evidence.heading", "opposite_min_deg");

@@ -46,6 +46,17 @@ struct MotionRules {
   double parked_max_track_displacement_m = 1.0;
   double turning_min_yaw_change_deg = 15.0;
   double moving_slowly_max_speed_mps = 2.5;
+  // rules-v3 "Motion states: parked or queued", used when the sequence's intersection has a
+  // map: a stationary object whose box centre lies inside a lane of one of these types waits in
+  // a queue (stopped_at_signal) rather than being parked. Empty: no map rule (v1, v2).
+  std::vector<std::string> queue_lane_types;
+  // SPD classes the map rule leaves to the track rule (a cone stays parked, a pedestrian is
+  // never queued).
+  std::vector<std::string> never_queued_classes;
+  // rules-v3: an object whose window moves at most this far is stopped however short the window
+  // (over a few tenths of a second at a track's end, label jitter alone reads as > 0.5 m/s).
+  // 0 before v3.
+  double stopped_max_window_displacement_m = 0;
 };
 
 struct EvidenceRules {

@@ -7,6 +7,7 @@
 #include <tuple>
 
 #include "builder/layers/categories.h"
+#include "builder/layers/motion_map.h"
 #include "builder/spd/transforms.h"
 
 namespace covlm {
@@ -52,6 +53,13 @@ const TrackObservation* nearest_observation(const Track& track, int64_t t_us, in
     }
   }
   return best;
+}
+
+// Slow enough to be stopped; from rules-v3 also any window that moves no further than label
+// jitter, whatever its length.
+bool stationary_in_window(const MotionResult& m, const MotionRules& r) {
+  return m.smoothed_speed_mps < r.stopped_max_speed_mps ||
+         m.smoothed_speed_mps * m.window_extent_s <= r.stopped_max_window_displacement_m;
 }
 
 }  // namespace
@@ -125,7 +133,7 @@ MotionResult classify_motion(const Track& track, int64_t t0_us, const MotionRule
   // Displacement over time, not path length: label jitter would otherwise read as speed.
   out.smoothed_speed_mps = out.window_extent_s > 0 ? (last.pos - first.pos).norm() / out.window_extent_s : 0.0;
   out.yaw_change_deg = geom::wrap_angle(last.yaw - first.yaw) * kRadToDeg;
-  if (out.smoothed_speed_mps < r.stopped_max_speed_mps) {
+  if (stationary_in_window(out, r)) {
     double max_move = 0;
     for (const auto& o : track) max_move = std::max(max_move, (o.pos - track.front().pos).norm());
     out.state = max_move <= r.parked_max_track_displacement_m ? MotionState::Parked
@@ -173,7 +181,7 @@ RelativeHeading relative_heading(double object_world_yaw, double ego_world_yaw, 
 
 std::vector<ObjectRecord> build_frame_evidence(const spd::Dataset& ds, const spd::CoopPair& pair,
                                                const SequenceTracks& tracks, const EgoTrack& ego,
-                                               const Rules& rules) {
+                                               const Rules& rules, const spd::LaneIndex* lanes) {
   std::vector<ObjectRecord> out;
   const spd::VehicleFrame* vf = ds.find_vehicle(pair.vehicle_frame);
   if (!vf) return out;
@@ -185,9 +193,14 @@ std::vector<ObjectRecord> build_frame_evidence(const spd::Dataset& ds, const spd
   std::vector<Eigen::Vector2d> coop_xy, ego_xy, infra_xy;
   for (const auto& l : pair.labels) coop_xy.push_back(l.center.head<2>());
   for (const auto& l : vf->labels_lidar) ego_xy.push_back(l.center.head<2>());
+  // Where the map rule places boxes: through the roadside's calibration, which the pair's
+  // system_error_offset corrects the vehicle's localisation error against (a metre or so, as
+  // far as a parked row stands from its lane); the vehicle's own without a roadside frame.
+  geom::Rigid3 box_to_map = veh_to_world;
   if (inf) {
     const geom::Rigid3 i2v = spd::infra_lidar_to_vehicle_lidar(inf->calib, vf->calib, pair.system_error_offset);
     for (const auto& l : inf->labels_virtuallidar) infra_xy.push_back((i2v * l.center).head<2>());
+    box_to_map = spd::infra_lidar_to_world(inf->calib) * i2v.inverse();
   }
   const auto matches = match_source_views(coop_xy, ego_xy, infra_xy, rules.evidence.match_radius_m);
 
@@ -223,7 +236,9 @@ std::vector<ObjectRecord> build_frame_evidence(const spd::Dataset& ds, const spd
     const Track& track = it == tracks.by_track.end() ? kNoTrack : it->second;
     o.speed_mps = instant_speed(track, t0);
     const MotionResult mr = classify_motion(track, t0, rules.evidence.motion);
-    o.motion = mr.state;
+    o.motion = lanes ? apply_map_rule(mr.state, l.type, (box_to_map * l.center).head<2>(), *lanes,
+                                      rules.evidence.motion)
+                     : mr.state;
     o.smoothed_speed_mps = mr.smoothed_speed_mps;
     o.yaw_change_deg = mr.yaw_change_deg;
     o.track_frames_in_window = mr.frames_in_window;

@@ -10,6 +10,7 @@
 #include "builder/layers/planning.h"
 #include "builder/layers/records.h"
 #include "builder/rules.h"
+#include "builder/spd/lane_map.h"
 #include "builder/spd/types.h"
 
 namespace covlm {
@@ -59,9 +60,10 @@ std::string position_bin(double x_lateral, double y_forward, const EvidenceRules
 RelativeHeading relative_heading(double object_world_yaw, double ego_world_yaw,
                                  const EvidenceRules& rules);
 
-// Everything L1 says about one key frame's cooperative objects, in label order.
+// Everything L1 says about one key frame's cooperative objects, in label order. `lanes`: the
+// map of the sequence's intersection when the map rule decides (motion_map.h), else null.
 std::vector<ObjectRecord> build_frame_evidence(const spd::Dataset& ds, const spd::CoopPair& pair,
                                                const SequenceTracks& tracks, const EgoTrack& ego,
-                                               const Rules& rules);
+                                               const Rules& rules, const spd::LaneIndex* lanes = nullptr);
 
 }  // namespace covlm

@@ -31,6 +31,14 @@ std::optional<MotionState> parse_motion_state(std::string_view s) {
   return std::nullopt;
 }
 
+std::string_view motion_rule_name(MotionRule r) { return r == MotionRule::Map ? "map" : "track"; }
+
+std::optional<MotionRule> parse_motion_rule(std::string_view s) {
+  if (s == "map") return MotionRule::Map;
+  if (s == "track") return MotionRule::Track;
+  return std::nullopt;
+}
+
 std::string_view relative_heading_name(RelativeHeading h) { return kHeading[static_cast<size_t>(h)]; }
 
 }  // namespace covlm

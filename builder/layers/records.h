@@ -72,6 +72,19 @@ struct ObjectRecord {
   std::optional<double> future_lateral_m;
 };
 
+// Which rule decided a sequence's stationary objects (rules-v3 "Motion states: parked or
+// queued"): the map's lanes, or the track alone (no usable map, or rules before v3).
+enum class MotionRule : uint8_t { Track, Map };
+std::string_view motion_rule_name(MotionRule r);  // "track", "map"
+std::optional<MotionRule> parse_motion_rule(std::string_view s);
+
+struct SequenceMotionRecord {
+  std::string sequence_id;
+  MotionRule rule = MotionRule::Track;
+  std::string map_file;  // "maps/{intersection_loc}.json"; empty when the sequence names none
+  std::string note;      // why the track rule decided; empty under the map rule
+};
+
 struct PlanRecord {
   PlanningTarget target;
 };

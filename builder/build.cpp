@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cstring>
 #include <map>
+#include <memory>
 #include <optional>
 #include <nlohmann/json.hpp>
 #include <stdexcept>
@@ -11,10 +12,12 @@
 #include "builder/keyframes.h"
 #include "builder/layers/cdqa.h"
 #include "builder/layers/evidence.h"
+#include "builder/layers/motion_map.h"
 #include "builder/layers/planning.h"
 #include "builder/layers/templates.h"
 #include "builder/paths.h"
 #include "builder/rules.h"
+#include "builder/spd/lane_map.h"
 #include "builder/spd/reader.h"
 #include "builder/spd/transforms.h"
 #include "builder/split.h"
@@ -87,6 +90,9 @@ struct Sequence {
   std::vector<const spd::VehicleFrame*> vehicle;   // data_info order
   EgoTrack ego;                                    // every vehicle frame's pose, by time
   std::string content_digest;
+  std::string motion_digest;                       // what the motion rule reads beyond the tree
+  SequenceMotionRecord motion;                     // which motion rule decides, and why
+  const spd::LaneIndex* lanes = nullptr;           // the map's lanes when it is the map rule
 };
 
 const EgoPose* pose_at_time(const EgoTrack& track, int64_t t) {
@@ -139,6 +145,7 @@ struct SequenceRows {
   std::vector<std::vector<ObjectRecord>> objects;  // per frame
   std::vector<PlanningTarget> plans;               // per frame
   std::vector<FrameCdqa> cdqa;                     // per frame
+  SequenceMotionRecord motion;                     // evidence: the sequence's motion rule
 };
 
 struct Stage {
@@ -163,12 +170,14 @@ const std::vector<Stage>& stage_table() {
          const SequenceTracks tracks = build_tracks(in.ds, in.seq.pairs);
          for (const auto& f : r.frames)
            if (const spd::CoopPair* pair = in.ds.find_coop(f.vehicle_frame))
-             r.objects.push_back(build_frame_evidence(in.ds, *pair, tracks, in.seq.ego, in.rules));
+             r.objects.push_back(build_frame_evidence(in.ds, *pair, tracks, in.seq.ego, in.rules, in.seq.lanes));
            else
              r.objects.emplace_back();
+         r.motion = in.seq.motion;
        },
        [](db::WorkDb& w, const std::string&, const SequenceRows& r, const TemplateSet&) {
          for (size_t i = 0; i < r.frames.size(); ++i) w.replace_objects(r.frames[i].sample_id, r.objects[i]);
+         w.replace_sequence_motion(r.motion);
        }},
       {"planning", {"keyframes"},
        [](const StageInput& in, SequenceRows& r) {
@@ -228,6 +237,93 @@ bool pair_affected(const spd::Dataset& ds, const spd::CoopPair& p) {
   const spd::VehicleFrame* vf = ds.find_vehicle(p.vehicle_frame);
   const spd::InfraFrame* inf = ds.find_infra(p.infrastructure_frame);
   return vf == nullptr || vf->has_problems || (inf != nullptr && inf->has_problems);
+}
+
+// ---------------------------------------------------------------------------------------------
+// rules-v3's map rule for motion states: which intersection each sequence is at, each map read
+// once and only its lanes where the sequences' cooperative boxes are, and per sequence the rule
+// that decides and why. Folded into the sequence's content digest, so a changed, added or
+// removed map redoes the evidence of the sequences it concerns.
+
+using LaneIndexes = std::map<std::string, std::unique_ptr<spd::LaneIndex>>;
+
+// The sequence's intersection_loc, or empty with `why` set.
+std::string sequence_location(const Sequence& s, std::string& why) {
+  std::vector<std::string> locs;
+  for (const spd::VehicleFrame* f : s.vehicle)
+    if (!f->intersection_loc.empty() && std::find(locs.begin(), locs.end(), f->intersection_loc) == locs.end())
+      locs.push_back(f->intersection_loc);
+  if (locs.empty()) why = "its vehicle frames name no intersection_loc";
+  else if (locs.size() > 1) why = "its vehicle frames name several intersection_loc values: " + quoted_json_list(locs);
+  else if (locs[0].find_first_of("/\\") != std::string::npos || locs[0] == "." || locs[0] == "..")
+    why = "intersection_loc " + quoted_json_list(locs) + " is not a file name";
+  else return locs[0];
+  return "";
+}
+
+LaneIndexes attach_maps(const BuildOptions& o, const spd::Dataset& ds, const Rules& rules, std::vector<Sequence>& seqs,
+                        BuildReport& report) {
+  LaneIndexes indexes;
+  if (!uses_map_rule(rules.evidence.motion)) {
+    for (Sequence& s : seqs)
+      s.motion = {s.id, MotionRule::Track, "", rules.version + " has no map rule (it came with rules-v3)"};
+    return indexes;
+  }
+  const auto t0 = Clock::now();
+  std::map<std::string, Eigen::AlignedBox2d> areas;  // per location: where its queried points lie
+  std::vector<std::string> loc_of(seqs.size());
+  for (size_t i = 0; i < seqs.size(); ++i) {
+    Sequence& s = seqs[i];
+    std::string why;
+    loc_of[i] = sequence_location(s, why);
+    s.motion = {s.id, MotionRule::Track, loc_of[i].empty() ? "" : "maps/" + loc_of[i] + ".json", why};
+    if (loc_of[i].empty()) continue;
+    Eigen::AlignedBox2d& area = areas[loc_of[i]];
+    for (const spd::CoopPair* p : s.pairs)
+      if (const spd::VehicleFrame* vf = ds.find_vehicle(p->vehicle_frame)) {
+        const geom::Rigid3 to_world = spd::vehicle_lidar_to_world(vf->calib);
+        for (const auto& l : p->labels) area.extend(Eigen::Vector2d((to_world * l.center).head<2>()));
+      }
+  }
+  std::map<std::string, std::string> map_state;  // per location: the map's hash, or why it is not used
+  for (auto& [loc, area] : areas) {
+    const std::string rel = "maps/" + loc + ".json";
+    // The boxes are placed through the vehicles' calibration here, which may be a few metres off.
+    constexpr double kMargin = 10.0;
+    if (!area.isEmpty())
+      area.extend(area.min() - Eigen::Vector2d(kMargin, kMargin)).extend(area.max() + Eigen::Vector2d(kMargin, kMargin));
+    spd::LaneMap m = spd::read_lane_map(o.spd_root / rel, rel, area);
+    if (m.usable()) {
+      log(o.log, "map %s: %zu of %d lanes near the sequences, read in %.2f s\n", rel.c_str(), m.lanes.size(),
+          m.lanes_in_file, m.read_seconds);
+      map_state[loc] = m.sha256;
+      indexes[loc] = std::make_unique<spd::LaneIndex>(std::move(m.lanes));
+      continue;
+    }
+    std::string why = "map not used: " + spd::to_string(m.problems.front());
+    if (m.problems.size() > 1) why += " (and " + std::to_string(m.problems.size() - 1) + " more problems)";
+    log(o.log, "map %s not used, its sequences keep the track rule:\n", rel.c_str());
+    for (const auto& p : m.problems) {
+      log(o.log, "  %s\n", spd::to_string(p).c_str());
+      report.map_problems.push_back(spd::to_string(p));
+    }
+    map_state[loc] = why;
+  }
+  for (size_t i = 0; i < seqs.size(); ++i) {
+    Sequence& s = seqs[i];
+    if (!loc_of[i].empty()) {
+      if (auto it = indexes.find(loc_of[i]); it != indexes.end()) {
+        s.lanes = it->second.get();
+        s.motion.rule = MotionRule::Map;
+      } else {
+        s.motion.note = map_state[loc_of[i]];
+      }
+    }
+    s.motion_digest = std::string(motion_rule_name(s.motion.rule)) + "|" + s.motion.map_file + "|" +
+                      (s.lanes ? map_state[loc_of[i]] : s.motion.note);
+  }
+  report.map_seconds = since(t0);
+  return indexes;
 }
 
 void run_rule_stages(const BuildOptions& o, BuildReport& report, bool& committed);
@@ -377,6 +473,7 @@ void run_rule_stages(const BuildOptions& o, BuildReport& report, bool& committed
     seqs[i].ego = build_ego_track(seqs[i].vehicle);
     seqs[i].content_digest = sequence_content_digest(ds, seqs[i].pairs, seqs[i].vehicle);
   });
+  const LaneIndexes lane_indexes = attach_maps(o, ds, rules, seqs, report);
 
   db::WorkDb wdb(o.work_db);
   wdb.check_integrity();
@@ -405,7 +502,10 @@ void run_rule_stages(const BuildOptions& o, BuildReport& report, bool& committed
   };
 
   auto digest = [&](const std::string& stage, const Sequence& s) {
-    return sha256_hex(base + "|" + stage + "|" + s.content_digest);
+    // Only the evidence stage reads the map (the motion rule); the stages reading its rows
+    // follow through their cleared marks.
+    const std::string extra = stage == "evidence" && !s.motion_digest.empty() ? "|motion " + s.motion_digest : "";
+    return sha256_hex(base + "|" + stage + "|" + s.content_digest + extra);
   };
 
   for (const Stage& stage : stage_table()) {

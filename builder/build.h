@@ -46,6 +46,10 @@ struct BuildReport {
   std::vector<std::string> excluded_pairs;
   int excluded_vehicle_frames = 0;    // left out of the ego tracks for the same reason
   int dropped_sequences = 0;          // in no kept split (test, or not listed)
+  // rules-v3's map rule: the time to find each sequence's map, read the maps and index their
+  // lanes, and every problem of a map not used (its sequences keep the track rule).
+  double map_seconds = 0;
+  std::vector<std::string> map_problems;
   std::optional<DraftReport> drafts;
   std::optional<CheckStageReport> checks;
 };

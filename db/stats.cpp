@@ -1,8 +1,10 @@
 #include "db/stats.h"
 
 #include <algorithm>
+#include <array>
 #include <cstdio>
 #include <map>
+#include <set>
 
 #include "builder/checks/checks.h"
 #include "db/drafts_db.h"
@@ -98,6 +100,12 @@ ojson rule_layer_stats(WorkDb& db) {
                    {"by_class_and_source", by_class},
                    {"by_motion_state", counts(c, "SELECT motion_state, COUNT(*) FROM objects GROUP BY motion_state ORDER BY motion_state")}};
 
+  ojson track_notes = ojson::object();
+  for (const auto& m : db.sequence_motion())
+    if (m.rule == MotionRule::Track) track_notes[m.note] = track_notes.value(m.note, 0) + 1;
+  st["motion_rule"] = {{"by_rule", counts(c, "SELECT motion_rule, COUNT(*) FROM sequence_motion GROUP BY motion_rule ORDER BY motion_rule")},
+                       {"track_rule_notes", track_notes}};
+
   std::vector<int64_t> per_frame;
   {
     Statement s(c, "SELECT f.sample_id, COUNT(o.sample_id) FROM frames f LEFT JOIN objects o "
@@ -179,6 +187,9 @@ std::string format_rule_layer_stats(const ojson& st) {
       static_cast<long long>(rf["frames_with_any"].get<int64_t>()), 100.0 * rf["frames_with_any_share"].get<double>(),
       rf["median"].get<double>());
   add("motion states          %s\n", split_list(ob["by_motion_state"]).c_str());
+  add("motion rule            %s (sequences)\n", split_list(st["motion_rule"]["by_rule"]).c_str());
+  for (const auto& [note, n] : st["motion_rule"]["track_rule_notes"].items())
+    add("  track rule, %lld sequence(s): %s\n", static_cast<long long>(n.get<int64_t>()), note.c_str());
   out += "objects per class      (both / ego_only / infra_only / unmatched)\n";
   for (const auto& [cls, m] : ob["by_class_and_source"].items())
     add("  %-14s %6lld %6lld %6lld %6lld\n", cls.c_str(), static_cast<long long>(m.value("both", 0)),
@@ -219,6 +230,109 @@ std::string format_rule_layer_stats(const ojson& st) {
       add("  %-18s %s\n", name.c_str(), s.c_str());
     }
   }
+  return out;
+}
+
+namespace {
+
+constexpr std::array<const char*, 6> kRuleStates = {"parked", "stopped_at_signal", "going_straight",
+                                                    "moving_slowly", "turning", "unknown"};
+
+ojson confusion_block(const std::map<std::string, std::map<std::string, int64_t>>& cells) {
+  ojson table = ojson::object(), per_state = ojson::object();
+  int64_t total = 0, agree = 0;
+  for (const char* row : kRuleStates) {
+    if (!cells.count(row)) continue;
+    ojson r = ojson::object();
+    for (const char* col : kRuleStates) r[col] = cells.at(row).count(col) ? cells.at(row).at(col) : 0;
+    table[row] = r;
+  }
+  for (const char* st : kRuleStates) {
+    int64_t tp = 0, scripted = 0, called = 0;
+    for (const auto& [row, cols] : cells)
+      for (const auto& [col, n] : cols) {
+        if (row == st) scripted += n;
+        if (col == st) called += n;
+        if (row == st && col == st) tp += n;
+      }
+    if (scripted == 0 && called == 0) continue;
+    per_state[st] = {{"scripted", scripted}, {"called", called}, {"agree", tp},
+                     {"precision", share(tp, called)}, {"recall", share(tp, scripted)}};
+  }
+  for (const auto& [row, cols] : cells)
+    for (const auto& [col, n] : cols) {
+      total += n;
+      if (row == col) agree += n;
+    }
+  return {{"objects", total}, {"agreement", share(agree, total)}, {"table", table}, {"per_state", per_state}};
+}
+
+}  // namespace
+
+ojson motion_confusion(WorkDb& db, const std::vector<TruthMotion>& truth) {
+  std::map<std::pair<std::string, std::string>, const TruthMotion*> by_key;
+  for (const auto& t : truth) by_key[{t.vehicle_frame, t.token}] = &t;
+  // People and cones never queue in a lane (rules-v3): the map rule decides only the others.
+  static const std::set<std::string> kNotVehicles = {"Pedestrian", "Barrowlist", "TrafficCone"};
+  std::map<std::string, std::map<std::string, int64_t>> all, steady, vehicles;
+  int64_t without_truth = 0;
+  for (const auto& f : db.frames())
+    for (const auto& o : db.objects(f.sample_id)) {
+      auto it = by_key.find({f.vehicle_frame, o.coop_token});
+      if (it == by_key.end()) {
+        ++without_truth;
+        continue;
+      }
+      const std::string called(motion_state_name(o.motion));
+      ++all[it->second->behaviour][called];
+      if (it->second->steady) ++steady[it->second->behaviour][called];
+      if (!kNotVehicles.count(o.category_raw)) ++vehicles[it->second->behaviour][called];
+    }
+  return {{"all", confusion_block(all)},
+          {"steady", confusion_block(steady)},
+          {"vehicles_and_riders", confusion_block(vehicles)},
+          {"objects_without_truth", without_truth},
+          {"motion_rule", counts(db.conn(), "SELECT motion_rule, COUNT(*) FROM sequence_motion GROUP BY motion_rule "
+                                            "ORDER BY motion_rule")}};
+}
+
+std::string format_motion_confusion(const ojson& m) {
+  std::string out;
+  char line[256];
+  auto add = [&](const char* fmt, auto... args) {
+    std::snprintf(line, sizeof line, fmt, args...);
+    out += line;
+  };
+  std::string rules;
+  for (const auto& [k, v] : m["motion_rule"].items()) rules += (rules.empty() ? "" : ", ") + k + " " + std::to_string(v.get<int64_t>());
+  add("motion states against the scripted behaviour (sequences per motion rule: %s)\n",
+      rules.empty() ? "not recorded" : rules.c_str());
+  static constexpr std::array<const char*, 6> kShort = {"parked", "stopped", "straight", "slowly", "turning", "unknown"};
+  const std::pair<const char*, const char*> blocks[] = {
+      {"all", ""},
+      {"steady", " (same behaviour over +-1.5 s, away from track ends)"},
+      {"vehicles_and_riders", " (all but pedestrians, barrows and cones: the classes that can queue in a lane)"}};
+  for (const auto& [which, what] : blocks) {
+    const auto& b = m[which];
+    add("%s: %lld objects, %.1f%% agree%s\n", which, static_cast<long long>(b["objects"].get<int64_t>()),
+        100.0 * b["agreement"].get<double>(), what);
+    add("  %-18s", "script \\ rule");
+    for (const char* c : kShort) add(" %8s", c);
+    add(" %9s %7s\n", "precision", "recall");
+    for (const char* row : kRuleStates) {
+      if (!b["table"].contains(row)) continue;
+      add("  %-18s", row);
+      for (const char* col : kRuleStates)
+        add(" %8lld", static_cast<long long>(b["table"].contains(row) ? b["table"][row][col].get<int64_t>() : 0));
+      if (b["per_state"].contains(row))
+        add(" %8.1f%% %6.1f%%", 100.0 * b["per_state"][row]["precision"].get<double>(),
+            100.0 * b["per_state"][row]["recall"].get<double>());
+      out += "\n";
+    }
+  }
+  if (m["objects_without_truth"].get<int64_t>() > 0)
+    add("%lld objects have no truth row (a tree other than the truth's?)\n",
+        static_cast<long long>(m["objects_without_truth"].get<int64_t>()));
   return out;
 }
 

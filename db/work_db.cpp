@@ -131,6 +131,15 @@ void migrate_objects_v6(Connection& c) {
   }
 }
 
+// Version 8: per sequence, the rule that decided its stationary objects (map or track) and why.
+constexpr const char* kSchemaV8 = R"sql(
+CREATE TABLE IF NOT EXISTS sequence_motion(
+  sequence_id TEXT PRIMARY KEY,
+  motion_rule TEXT NOT NULL CHECK(motion_rule IN ('map', 'track')),
+  map_file TEXT NOT NULL,
+  note TEXT NOT NULL);
+)sql";
+
 json to_json_or_null(const std::string& s) { return s.empty() ? json() : json::parse(s); }
 
 // A derived number that is not finite (a speed over a zero time step, a distance from a 1e308
@@ -185,6 +194,7 @@ void WorkDb::migrate() {
   if (v < 5) migrate_review_v5(c);
   if (v < 6) migrate_objects_v6(c);
   if (v < 7) migrate_review_v7(c);
+  if (v < 8) c.exec(kSchemaV8);
   c.set_user_version(kSchemaVersion);
   tx.commit();
 }
@@ -254,6 +264,8 @@ void WorkDb::replace_frames(const std::string& sequence_id, const std::vector<Fr
   // ON DELETE CASCADE removes the frames' rows in every later layer too.
   Statement del(*conn_, "DELETE FROM frames WHERE sequence_id = ?");
   del.bind(1, sequence_id).run();
+  Statement del_motion(*conn_, "DELETE FROM sequence_motion WHERE sequence_id = ?");
+  del_motion.bind(1, sequence_id).run();
   Statement s(*conn_, "INSERT INTO frames(sample_id, split, sequence_id, vehicle_frame, infra_frame, "
                      "roadside_present, vehicle_ts, infra_ts, ego_image, infra_image, complete_horizon) "
                      "VALUES(?,?,?,?,?,?,?,?,?,?,?)");
@@ -296,6 +308,21 @@ std::vector<std::string> WorkDb::sequences() {
   Statement s(*conn_, "SELECT DISTINCT sequence_id FROM frames ORDER BY sequence_id");
   std::vector<std::string> out;
   while (s.step()) out.push_back(s.text(0));
+  return out;
+}
+
+void WorkDb::replace_sequence_motion(const SequenceMotionRecord& r) {
+  Statement s(*conn_, "INSERT INTO sequence_motion(sequence_id, motion_rule, map_file, note) VALUES(?,?,?,?) "
+                     "ON CONFLICT(sequence_id) DO UPDATE SET motion_rule=excluded.motion_rule, "
+                     "map_file=excluded.map_file, note=excluded.note");
+  s.bind(1, r.sequence_id).bind(2, std::string(motion_rule_name(r.rule))).bind(3, r.map_file).bind(4, r.note).run();
+}
+
+std::vector<SequenceMotionRecord> WorkDb::sequence_motion() {
+  Statement s(*conn_, "SELECT sequence_id, motion_rule, map_file, note FROM sequence_motion ORDER BY sequence_id");
+  std::vector<SequenceMotionRecord> out;
+  while (s.step())
+    out.push_back({s.text(0), parse_motion_rule(s.text(1)).value_or(MotionRule::Track), s.text(2), s.text(3)});
   return out;
 }
 

@@ -17,7 +17,7 @@
 
 namespace covlm::db {
 
-inline constexpr int kSchemaVersion = 7;
+inline constexpr int kSchemaVersion = 8;
 
 class WorkDb {
  public:
@@ -54,6 +54,11 @@ class WorkDb {
   // evidence
   void replace_objects(const std::string& sample_id, const std::vector<ObjectRecord>& objects);
   std::vector<ObjectRecord> objects(const std::string& sample_id);
+
+  // Which motion rule decided each sequence (rules-v3 "Motion states: parked or queued"),
+  // written with the sequence's objects.
+  void replace_sequence_motion(const SequenceMotionRecord& r);
+  std::vector<SequenceMotionRecord> sequence_motion();
 
   // planning
   void replace_plan(const std::string& sample_id, const PlanningTarget& plan);

@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <map>
 #include <stdexcept>
 #include <string_view>
 
@@ -93,8 +94,10 @@ ojson l1_perception_json(const FrameRecord& f, const std::vector<ObjectRecord>& 
   return j;
 }
 
-ojson l1_motion_json(const FrameRecord& f, const std::vector<ObjectRecord>& objects, const ojson& provenance) {
+ojson l1_motion_json(const FrameRecord& f, const std::vector<ObjectRecord>& objects, const ojson& provenance,
+                     const SequenceMotionRecord* motion) {
   ojson j = header(f, provenance);
+  j["motion_rule"] = motion ? ojson(std::string(motion_rule_name(motion->rule))) : ojson();
   ojson arr = ojson::array();
   for (const auto& o : objects) {
     ojson e = ojson::object();
@@ -117,14 +120,18 @@ L1ExportReport write_l1_files(db::WorkDb& db, const fs::path& out_dir) {
   const ojson prov = provenance_from_meta(db);
   const auto frames = db.frames();
   if (frames.empty()) throw std::runtime_error(db.conn().path() + ": no key frames: run covlm build first");
+  std::map<std::string, SequenceMotionRecord> motion;
+  for (auto& m : db.sequence_motion()) motion.emplace(m.sequence_id, std::move(m));
   for (const auto& f : frames) {
     const auto objects = db.objects(f.sample_id);
+    const auto mit = motion.find(f.sequence_id);
+    const SequenceMotionRecord* m = mit == motion.end() ? nullptr : &mit->second;
     for (const char* sub : {"l1_perception", "l1_motion_refined"}) {
       const std::string rel = std::string(sub) + "/" + f.sample_id + ".json";
       if (const std::string why = unsafe_release_path(rel); !why.empty())
         throw std::runtime_error(db.conn().path() + ": frame " + f.sample_id + ": refusing to write " + why);
       const ojson j = std::string_view(sub) == "l1_perception" ? l1_perception_json(f, objects, prov)
-                                                               : l1_motion_json(f, objects, prov);
+                                                               : l1_motion_json(f, objects, prov, m);
       spd::write_text_file(out_dir / rel, j.dump(1) + "\n");
     }
     ++rep.frames;

@@ -14,8 +14,11 @@ namespace covlm::exports {
 
 nlohmann::ordered_json l1_perception_json(const FrameRecord& f, const std::vector<ObjectRecord>& objects,
                                           const nlohmann::ordered_json& provenance);
+// `motion`: the rule that decided the frame's sequence (`motion_rule`: "map" or "track"), null
+// for a database built before it was recorded.
 nlohmann::ordered_json l1_motion_json(const FrameRecord& f, const std::vector<ObjectRecord>& objects,
-                                      const nlohmann::ordered_json& provenance);
+                                      const nlohmann::ordered_json& provenance,
+                                      const SequenceMotionRecord* motion = nullptr);
 
 // Provenance block from the work database's meta table.
 nlohmann::ordered_json provenance_from_meta(db::WorkDb& db);

@@ -1,5 +1,6 @@
 // Benchmark: the four rule stages on a (full-scale) generated tree: total and
-// per-stage time and peak memory, then a second run that finds every stage done.
+// per-stage time and peak memory, then a second run that finds every stage done. The map time is
+// rules-v3's map rule: finding, reading and indexing the intersections' maps.
 #include <CLI/CLI.hpp>
 
 #include <cstdio>
@@ -10,11 +11,12 @@
 
 int main(int argc, char** argv) {
   CLI::App app{"Rule-stage benchmark"};
-  std::string spd, work = "/tmp/covlm-bench-build.db";
+  std::string spd, work = "/tmp/covlm-bench-build.db", rules;
   int threads = 0;
   app.add_option("--spd", spd, "V2X-Seq-SPD root (e.g. from bench_spd)")->required();
   app.add_option("--work", work, "work database (replaced)");
   app.add_option("--threads", threads);
+  app.add_option("--rules", rules, "rules file (default: the default rules)");
   CLI11_PARSE(app, argc, argv);
   namespace fs = std::filesystem;
   for (const char* suffix : {"", "-wal", "-shm"}) fs::remove(work + suffix);
@@ -24,9 +26,11 @@ int main(int argc, char** argv) {
       o.spd_root = spd;
       o.work_db = work;
       o.threads = threads;
+      o.rules_file = rules;
       o.log = nullptr;
       const auto rep = covlm::run_build(o);
       std::printf("pass %d: read_seconds: %.2f\n", pass, rep.read_seconds);
+      std::printf("pass %d: map_seconds: %.2f\n", pass, rep.map_seconds);
       for (const auto& s : rep.stages)
         std::printf("pass %d: stage_%s_seconds: %.2f (%d sequences run, %d skipped, %d frames)\n", pass,
                     s.stage.c_str(), s.seconds, s.sequences_run, s.sequences_skipped, s.frames);

@@ -1,0 +1,207 @@
+// rules-v3's map rule for motion states through the whole build: against the generator's
+// scripted behaviour, per sequence in the work database and the L1 files, and the fallback to
+// the track rule for a tree without a map or with a broken one. Also that the generator's maps
+// make the truth testable (parked rows and cones off the driving lanes, queues in them).
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <map>
+#include <string>
+
+#include <nlohmann/json.hpp>
+
+#include "builder/build.h"
+#include "builder/layers/motion_map.h"
+#include "builder/paths.h"
+#include "builder/spd/lane_map.h"
+#include "builder/spd/reader.h"
+#include "builder/synth/truth.h"
+#include "db/stats.h"
+#include "db/work_db.h"
+#include "exports/l1_files.h"
+#include "tests/fixtures.h"
+
+namespace covlm {
+namespace {
+namespace fs = std::filesystem;
+using json = nlohmann::json;
+
+synth::SynthOptions tree_options(uint64_t seed, int sequences, int frames) {
+  synth::SynthOptions o;
+  o.seed = seed;
+  o.sequences = sequences;
+  o.frames = frames;
+  o.images = synth::ImageMode::None;
+  return o;
+}
+
+BuildReport build(const fs::path& tree, const fs::path& db, const char* rules) {
+  BuildOptions bo;
+  bo.spd_root = tree / "V2X-Seq-SPD";
+  bo.work_db = db;
+  bo.rules_file = templates_dir() / rules;
+  bo.stages = {"keyframes", "evidence"};
+  bo.log = nullptr;
+  return run_build(bo);
+}
+
+std::vector<db::TruthMotion> truth_motion(const fs::path& tree) {
+  std::vector<db::TruthMotion> out;
+  for (const auto& t : synth::load_truth(tree / "ground-truth").objects)
+    out.push_back({t.vehicle_frame, t.token, t.behaviour, t.behaviour_stable && !t.near_track_end});
+  return out;
+}
+
+// Every key-frame object's motion state, by (sample, object index).
+std::map<std::pair<std::string, int>, MotionState> states(const fs::path& db_path) {
+  db::WorkDb wdb(db_path);
+  std::map<std::pair<std::string, int>, MotionState> out;
+  for (const auto& f : wdb.frames())
+    for (const auto& o : wdb.objects(f.sample_id)) out[{f.sample_id, o.object_index}] = o.motion;
+  return out;
+}
+
+TEST(MotionRuleBuild, QueuesWaitAndParkedRowsStayParkedAsScripted) {
+  const fs::path tree = testing::generated_tree("motion-rule", tree_options(7, 4, 120));
+  const fs::path dir = testing::temp_dir("motion-rule-db");
+  build(tree, dir / "v2.db", "rules-v2.json");
+  const BuildReport rep = build(tree, dir / "v3.db", "rules-v3.json");
+  EXPECT_TRUE(rep.map_problems.empty());
+
+  db::WorkDb v2(dir / "v2.db"), v3(dir / "v3.db");
+  for (const auto& m : v3.sequence_motion()) {
+    EXPECT_EQ(m.rule, MotionRule::Map) << m.sequence_id << ": " << m.note;
+    EXPECT_EQ(m.map_file.rfind("maps/", 0), 0u);
+  }
+  ASSERT_EQ(v3.sequence_motion().size(), 4u);
+  for (const auto& m : v2.sequence_motion()) {
+    EXPECT_EQ(m.rule, MotionRule::Track);
+    EXPECT_EQ(m.note, "rules-v2 has no map rule (it came with rules-v3)");
+  }
+
+  const auto truth = truth_motion(tree);
+  const json before = db::motion_confusion(v2, truth), after = db::motion_confusion(v3, truth);
+  const auto figure = [](const json& t, const char* block, const char* state, const char* what) {
+    return t[block]["per_state"][state][what].get<double>();
+  };
+  for (const char* block : {"all", "vehicles_and_riders"})
+    std::printf("%s: parked precision %.1f%% -> %.1f%%, recall %.1f%% -> %.1f%%; stopped_at_signal recall %.1f%% -> %.1f%%\n",
+                block, 100 * figure(before, block, "parked", "precision"), 100 * figure(after, block, "parked", "precision"),
+                100 * figure(before, block, "parked", "recall"), 100 * figure(after, block, "parked", "recall"),
+                100 * figure(before, block, "stopped_at_signal", "recall"),
+                100 * figure(after, block, "stopped_at_signal", "recall"));
+  // The track rule calls vehicles that wait for the whole of their track parked; the map rule
+  // does not. Pedestrians waiting at the kerb stay parked by design (never queued), so the
+  // queue's figures are the vehicles'.
+  EXPECT_LT(figure(before, "vehicles_and_riders", "stopped_at_signal", "recall"), 0.95);
+  EXPECT_GE(figure(after, "vehicles_and_riders", "stopped_at_signal", "recall"), 0.95);
+  EXPECT_GE(figure(after, "vehicles_and_riders", "parked", "precision"), 0.98);
+  EXPECT_GE(figure(after, "vehicles_and_riders", "parked", "recall"), 0.98);
+  EXPECT_GE(figure(after, "all", "parked", "precision"), 0.97);
+  EXPECT_GE(figure(after, "all", "parked", "recall"), 0.98);
+  // No parked object reads as moving from label jitter at a track end.
+  EXPECT_GT(before["all"]["table"]["parked"]["moving_slowly"].get<int>(), 0);
+  EXPECT_LE(after["all"]["table"]["parked"]["moving_slowly"].get<int>(), 1);
+
+  // The L1 motion files say which rule decided.
+  const fs::path l1 = testing::temp_dir("motion-rule-l1");
+  exports::write_l1_files(v3, l1);
+  const auto f = v3.frames().front();
+  const json j = json::parse(std::ifstream(l1 / "l1_motion_refined" / (f.sample_id + ".json")));
+  EXPECT_EQ(j["motion_rule"], "map");
+}
+
+TEST(MotionRuleBuild, WithoutAMapOrWithABrokenOneTheTrackRuleDecides) {
+  const fs::path tree = testing::generated_tree("motion-fallback", tree_options(5, 2, 60));
+  const fs::path dir = testing::temp_dir("motion-fallback");
+  build(tree, dir / "v2.db", "rules-v2.json");
+  const auto track_states = states(dir / "v2.db");
+
+  // No maps at all.
+  const fs::path bare = dir / "bare";
+  fs::copy(tree, bare, fs::copy_options::recursive);
+  std::string map_name;
+  for (const auto& e : fs::directory_iterator(bare / "V2X-Seq-SPD" / "maps")) map_name = e.path().filename().string();
+  fs::remove_all(bare / "V2X-Seq-SPD" / "maps");
+  const BuildReport r1 = build(bare, dir / "bare.db", "rules-v3.json");
+  EXPECT_FALSE(r1.map_problems.empty());
+  {
+    db::WorkDb w(dir / "bare.db");
+    for (const auto& m : w.sequence_motion()) {
+      EXPECT_EQ(m.rule, MotionRule::Track);
+      EXPECT_EQ(m.note, "map not used: maps/" + map_name + ": missing (no map file for this intersection_loc)");
+    }
+    const std::string text = db::format_rule_layer_stats(db::rule_layer_stats(w));
+    EXPECT_NE(text.find("motion rule            track 2 (sequences)"), std::string::npos) << text;
+    EXPECT_NE(text.find("  track rule, 2 sequence(s): map not used: maps/" + map_name + ": missing"), std::string::npos)
+        << text;
+  }
+  EXPECT_EQ(states(dir / "bare.db"), track_states);
+
+  // A lane with a single right-boundary point.
+  const fs::path broken = dir / "broken";
+  fs::copy(tree, broken, fs::copy_options::recursive);
+  const fs::path map_file = broken / "V2X-Seq-SPD" / "maps" / map_name;
+  json m = json::parse(std::ifstream(map_file));
+  const std::string lane = m["LANE"].begin().key();
+  m["LANE"][lane]["right_boundary"] = json::array({m["LANE"][lane]["right_boundary"][0]});
+  std::ofstream(map_file) << m.dump();
+  const BuildReport r2 = build(broken, dir / "broken.db", "rules-v3.json");
+  ASSERT_EQ(r2.map_problems.size(), 1u);
+  EXPECT_EQ(r2.map_problems[0], "maps/" + map_name + ": field 'LANE." + lane +
+                                    ".right_boundary': expected at least two points, found 1");
+  {
+    db::WorkDb w(dir / "broken.db");
+    for (const auto& s : w.sequence_motion()) {
+      EXPECT_EQ(s.rule, MotionRule::Track);
+      EXPECT_NE(s.note.find("LANE." + lane + ".right_boundary"), std::string::npos) << s.note;
+    }
+  }
+  EXPECT_EQ(states(dir / "broken.db"), track_states);
+
+  // Mending the map redoes the sequences with the map rule.
+  fs::copy_file(tree / "V2X-Seq-SPD" / "maps" / map_name, map_file, fs::copy_options::overwrite_existing);
+  const BuildReport r3 = build(broken, dir / "broken.db", "rules-v3.json");
+  EXPECT_EQ(r3.stages.at(1).sequences_run, 2);
+  db::WorkDb w(dir / "broken.db");
+  for (const auto& s : w.sequence_motion()) EXPECT_EQ(s.rule, MotionRule::Map) << s.note;
+}
+
+// Truth rows in world coordinates: the true vehicle LiDAR pose of the row's frame applied to
+// the true centre.
+TEST(MotionRuleBuild, GeneratedMapsKeepParkedRowsOffTheLanesAndQueuesOnThem) {
+  const fs::path tree = testing::generated_tree("motion-rule", tree_options(7, 4, 120));
+  const spd::Dataset ds = spd::read_dataset(tree / "V2X-Seq-SPD", {});
+  const synth::Truth truth = synth::load_truth(tree / "ground-truth");
+  std::map<std::string, const synth::TruthEgo*> ego;
+  for (const auto& e : truth.ego) ego[e.vehicle_frame] = &e;
+  std::map<std::string, std::unique_ptr<spd::LaneIndex>> maps;
+  const Eigen::AlignedBox2d everywhere(Eigen::Vector2d(-1e6, -1e6), Eigen::Vector2d(1e6, 1e6));
+  const auto& queue_types = load_rules(templates_dir() / "rules-v3.json").evidence.motion.queue_lane_types;
+  int parked = 0, queued = 0;
+  for (const auto& t : truth.objects) {
+    const bool is_parked = t.role == "parked";
+    const bool is_queued = (t.role == "queue" || t.role == "late_stop") && t.behaviour == "stopped_at_signal";
+    if (!is_parked && !is_queued) continue;
+    const std::string& loc = ds.find_vehicle(t.vehicle_frame)->intersection_loc;
+    auto& index = maps[loc];
+    if (!index) {
+      spd::LaneMap m = spd::read_lane_map(tree / "V2X-Seq-SPD" / "maps" / (loc + ".json"), loc, everywhere);
+      ASSERT_TRUE(m.usable());
+      index = std::make_unique<spd::LaneIndex>(std::move(m.lanes));
+    }
+    const synth::TruthEgo& e = *ego.at(t.vehicle_frame);
+    const Eigen::Vector2d world(e.x + std::cos(e.yaw) * t.position.x() - std::sin(e.yaw) * t.position.y(),
+                                e.y + std::sin(e.yaw) * t.position.x() + std::cos(e.yaw) * t.position.y());
+    bool in_queue_lane = false;
+    for (const auto* l : index->lanes_at(world))
+      in_queue_lane |= std::find(queue_types.begin(), queue_types.end(), l->lane_type) != queue_types.end();
+    EXPECT_EQ(in_queue_lane, is_queued) << t.role << " " << spd::class_name(t.type) << " at " << t.vehicle_frame;
+    (is_parked ? parked : queued)++;
+  }
+  EXPECT_GT(parked, 100);
+  EXPECT_GT(queued, 50);
+}
+
+}  // namespace
+}  // namespace covlm

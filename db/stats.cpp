@@ -160,18 +160,32 @@ ojson rule_layer_stats(WorkDb& db) {
   return st;
 }
 
-std::string format_rule_layer_stats(const ojson& st) {
+namespace {
+
+// printf-style lines appended to `out`.
+struct Text {
   std::string out;
-  char line[256];
-  auto add = [&](const char* fmt, auto... args) {
+  template <typename... Args>
+  void add(const char* fmt, Args... args) {
+    char line[256];
     std::snprintf(line, sizeof line, fmt, args...);
     out += line;
-  };
-  auto split_list = [](const ojson& m) {
-    std::string s;
-    for (const auto& [k, v] : m.items()) s += (s.empty() ? "" : ", ") + k + " " + std::to_string(v.get<int64_t>());
-    return s.empty() ? std::string("none") : s;
-  };
+  }
+};
+
+// {"a": 1, "b": 2} -> "a 1, b 2"; `empty` for no entries.
+std::string split_list(const ojson& m, const char* empty = "none") {
+  std::string s;
+  for (const auto& [k, v] : m.items()) s += (s.empty() ? "" : ", ") + k + " " + std::to_string(v.get<int64_t>());
+  return s.empty() ? std::string(empty) : s;
+}
+
+}  // namespace
+
+std::string format_rule_layer_stats(const ojson& st) {
+  Text text;
+  std::string& out = text.out;
+  const auto add = [&](const char* fmt, auto... args) { text.add(fmt, args...); };
   add("frames                 %lld (%s) in %lld sequences; roadside frame missing: %lld\n",
       static_cast<long long>(st["frames"]["total"].get<int64_t>()), split_list(st["frames"]["by_split"]).c_str(),
       static_cast<long long>(st["frames"]["sequences"].get<int64_t>()),
@@ -297,16 +311,11 @@ ojson motion_confusion(WorkDb& db, const std::vector<TruthMotion>& truth) {
 }
 
 std::string format_motion_confusion(const ojson& m) {
-  std::string out;
-  char line[256];
-  auto add = [&](const char* fmt, auto... args) {
-    std::snprintf(line, sizeof line, fmt, args...);
-    out += line;
-  };
-  std::string rules;
-  for (const auto& [k, v] : m["motion_rule"].items()) rules += (rules.empty() ? "" : ", ") + k + " " + std::to_string(v.get<int64_t>());
+  Text text;
+  std::string& out = text.out;
+  const auto add = [&](const char* fmt, auto... args) { text.add(fmt, args...); };
   add("motion states against the scripted behaviour (sequences per motion rule: %s)\n",
-      rules.empty() ? "not recorded" : rules.c_str());
+      split_list(m["motion_rule"], "not recorded").c_str());
   static constexpr std::array<const char*, 6> kShort = {"parked", "stopped", "straight", "slowly", "turning", "unknown"};
   const std::pair<const char*, const char*> blocks[] = {
       {"all", ""},

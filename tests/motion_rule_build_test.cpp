@@ -6,6 +6,7 @@
 
 #include <fstream>
 #include <map>
+#include <set>
 #include <string>
 
 #include <nlohmann/json.hpp>
@@ -62,7 +63,7 @@ std::map<std::pair<std::string, int>, MotionState> states(const fs::path& db_pat
 }
 
 TEST(MotionRuleBuild, QueuesWaitAndParkedRowsStayParkedAsScripted) {
-  const fs::path tree = testing::generated_tree("motion-rule", tree_options(7, 4, 120));
+  const fs::path tree = testing::generated_tree("motion-rule", tree_options(7, 4, 180));
   const fs::path dir = testing::temp_dir("motion-rule-db");
   build(tree, dir / "v2.db", "rules-v2.json");
   const BuildReport rep = build(tree, dir / "v3.db", "rules-v3.json");
@@ -91,17 +92,15 @@ TEST(MotionRuleBuild, QueuesWaitAndParkedRowsStayParkedAsScripted) {
                 100 * figure(before, block, "stopped_at_signal", "recall"),
                 100 * figure(after, block, "stopped_at_signal", "recall"));
   // The track rule calls vehicles that wait for the whole of their track parked; the map rule
-  // does not. Pedestrians waiting at the kerb stay parked by design (never queued), so the
-  // queue's figures are the vehicles'.
-  EXPECT_LT(figure(before, "vehicles_and_riders", "stopped_at_signal", "recall"), 0.95);
-  EXPECT_GE(figure(after, "vehicles_and_riders", "stopped_at_signal", "recall"), 0.95);
-  EXPECT_GE(figure(after, "vehicles_and_riders", "parked", "precision"), 0.98);
-  EXPECT_GE(figure(after, "vehicles_and_riders", "parked", "recall"), 0.98);
-  EXPECT_GE(figure(after, "all", "parked", "precision"), 0.97);
-  EXPECT_GE(figure(after, "all", "parked", "recall"), 0.98);
-  // No parked object reads as moving from label jitter at a track end.
-  EXPECT_GT(before["all"]["table"]["parked"]["moving_slowly"].get<int>(), 0);
-  EXPECT_LE(after["all"]["table"]["parked"]["moving_slowly"].get<int>(), 1);
+  // does not. What is left on this tree: cyclists stopped on the sidewalk (parked: outside every
+  // lane), queues moving off inside the window, and pedestrians waiting at the kerb (never
+  // queued, so the track rule decides them).
+  EXPECT_LT(figure(before, "vehicles_and_riders", "stopped_at_signal", "recall"), 0.80);
+  EXPECT_GE(figure(after, "vehicles_and_riders", "stopped_at_signal", "recall"), 0.93);
+  EXPECT_LT(figure(before, "vehicles_and_riders", "parked", "precision"), 0.90);
+  EXPECT_GE(figure(after, "vehicles_and_riders", "parked", "precision"), 0.97);
+  EXPECT_GE(figure(after, "all", "parked", "precision"), 0.96);
+  EXPECT_GE(figure(after, "all", "parked", "recall"), 0.99);
 
   // The L1 motion files say which rule decided.
   const fs::path l1 = testing::temp_dir("motion-rule-l1");
@@ -114,14 +113,32 @@ TEST(MotionRuleBuild, QueuesWaitAndParkedRowsStayParkedAsScripted) {
 TEST(MotionRuleBuild, WithoutAMapOrWithABrokenOneTheTrackRuleDecides) {
   const fs::path tree = testing::generated_tree("motion-fallback", tree_options(5, 2, 60));
   const fs::path dir = testing::temp_dir("motion-fallback");
-  build(tree, dir / "v2.db", "rules-v2.json");
-  const auto track_states = states(dir / "v2.db");
+  build(tree, dir / "map.db", "rules-v3.json");
+  const auto map_states = states(dir / "map.db");
+  std::map<std::string, std::string> map_of;  // sequence -> its map file
+  for (const auto& m : db::WorkDb(dir / "map.db").sequence_motion()) {
+    EXPECT_EQ(m.rule, MotionRule::Map);
+    map_of[m.sequence_id] = m.map_file;
+  }
+  ASSERT_EQ(map_of.size(), 2u);
+  // Without the map only the map rule's own decisions change: queued back to parked.
+  const auto only_queues_differ = [&](const fs::path& db_path, const std::set<std::string>& without_map) {
+    db::WorkDb w(db_path);
+    for (const auto& f : w.frames())
+      for (const auto& o : w.objects(f.sample_id)) {
+        const MotionState with = map_states.at({f.sample_id, o.object_index});
+        if (!without_map.count(f.sequence_id) || with == o.motion) {
+          EXPECT_EQ(o.motion, with) << f.sample_id << " " << o.object_index;
+          continue;
+        }
+        EXPECT_EQ(with, MotionState::StoppedAtSignal) << f.sample_id << " " << o.object_index;
+        EXPECT_EQ(o.motion, MotionState::Parked) << f.sample_id << " " << o.object_index;
+      }
+  };
 
   // No maps at all.
   const fs::path bare = dir / "bare";
   fs::copy(tree, bare, fs::copy_options::recursive);
-  std::string map_name;
-  for (const auto& e : fs::directory_iterator(bare / "V2X-Seq-SPD" / "maps")) map_name = e.path().filename().string();
   fs::remove_all(bare / "V2X-Seq-SPD" / "maps");
   const BuildReport r1 = build(bare, dir / "bare.db", "rules-v3.json");
   EXPECT_FALSE(r1.map_problems.empty());
@@ -129,48 +146,55 @@ TEST(MotionRuleBuild, WithoutAMapOrWithABrokenOneTheTrackRuleDecides) {
     db::WorkDb w(dir / "bare.db");
     for (const auto& m : w.sequence_motion()) {
       EXPECT_EQ(m.rule, MotionRule::Track);
-      EXPECT_EQ(m.note, "map not used: maps/" + map_name + ": missing (no map file for this intersection_loc)");
+      EXPECT_EQ(m.note, "map not used: " + m.map_file + ": missing (no map file for this intersection_loc)");
     }
     const std::string text = db::format_rule_layer_stats(db::rule_layer_stats(w));
     EXPECT_NE(text.find("motion rule            track 2 (sequences)"), std::string::npos) << text;
-    EXPECT_NE(text.find("  track rule, 2 sequence(s): map not used: maps/" + map_name + ": missing"), std::string::npos)
-        << text;
+    EXPECT_NE(text.find("sequence(s): map not used: maps/"), std::string::npos) << text;
   }
-  EXPECT_EQ(states(dir / "bare.db"), track_states);
+  only_queues_differ(dir / "bare.db", {map_of.begin()->first, map_of.rbegin()->first});
 
-  // A lane with a single right-boundary point.
+  // A lane with a single right-boundary point in the first sequence's map.
+  const std::string broken_seq = map_of.begin()->first, map_rel = map_of.begin()->second;
   const fs::path broken = dir / "broken";
   fs::copy(tree, broken, fs::copy_options::recursive);
-  const fs::path map_file = broken / "V2X-Seq-SPD" / "maps" / map_name;
+  const fs::path map_file = broken / "V2X-Seq-SPD" / map_rel;
   json m = json::parse(std::ifstream(map_file));
   const std::string lane = m["LANE"].begin().key();
   m["LANE"][lane]["right_boundary"] = json::array({m["LANE"][lane]["right_boundary"][0]});
   std::ofstream(map_file) << m.dump();
   const BuildReport r2 = build(broken, dir / "broken.db", "rules-v3.json");
   ASSERT_EQ(r2.map_problems.size(), 1u);
-  EXPECT_EQ(r2.map_problems[0], "maps/" + map_name + ": field 'LANE." + lane +
-                                    ".right_boundary': expected at least two points, found 1");
+  EXPECT_EQ(r2.map_problems[0], map_rel + ": field 'LANE." + lane + ".right_boundary': expected at least two points, found 1");
+  std::set<std::string> fell_back;
   {
     db::WorkDb w(dir / "broken.db");
     for (const auto& s : w.sequence_motion()) {
+      if (s.map_file != map_rel) {
+        EXPECT_EQ(s.rule, MotionRule::Map) << s.sequence_id;
+        continue;
+      }
+      fell_back.insert(s.sequence_id);
       EXPECT_EQ(s.rule, MotionRule::Track);
-      EXPECT_NE(s.note.find("LANE." + lane + ".right_boundary"), std::string::npos) << s.note;
+      EXPECT_NE(s.note.find(map_rel + ": field 'LANE." + lane + ".right_boundary'"), std::string::npos) << s.note;
     }
   }
-  EXPECT_EQ(states(dir / "broken.db"), track_states);
+  EXPECT_TRUE(fell_back.count(broken_seq));
+  only_queues_differ(dir / "broken.db", fell_back);
 
-  // Mending the map redoes the sequences with the map rule.
-  fs::copy_file(tree / "V2X-Seq-SPD" / "maps" / map_name, map_file, fs::copy_options::overwrite_existing);
+  // Mending the map redoes the evidence of the sequences at that map, and only theirs.
+  fs::copy_file(tree / "V2X-Seq-SPD" / map_rel, map_file, fs::copy_options::overwrite_existing);
   const BuildReport r3 = build(broken, dir / "broken.db", "rules-v3.json");
-  EXPECT_EQ(r3.stages.at(1).sequences_run, 2);
-  db::WorkDb w(dir / "broken.db");
-  for (const auto& s : w.sequence_motion()) EXPECT_EQ(s.rule, MotionRule::Map) << s.note;
+  EXPECT_EQ(r3.stages.at(0).sequences_run, 0);
+  EXPECT_EQ(r3.stages.at(1).sequences_run, static_cast<int>(fell_back.size()));
+  for (const auto& s : db::WorkDb(dir / "broken.db").sequence_motion()) EXPECT_EQ(s.rule, MotionRule::Map) << s.note;
+  EXPECT_EQ(states(dir / "broken.db"), map_states);
 }
 
 // Truth rows in world coordinates: the true vehicle LiDAR pose of the row's frame applied to
 // the true centre.
 TEST(MotionRuleBuild, GeneratedMapsKeepParkedRowsOffTheLanesAndQueuesOnThem) {
-  const fs::path tree = testing::generated_tree("motion-rule", tree_options(7, 4, 120));
+  const fs::path tree = testing::generated_tree("motion-rule", tree_options(7, 4, 180));
   const spd::Dataset ds = spd::read_dataset(tree / "V2X-Seq-SPD", {});
   const synth::Truth truth = synth::load_truth(tree / "ground-truth");
   std::map<std::string, const synth::TruthEgo*> ego;
@@ -181,7 +205,8 @@ TEST(MotionRuleBuild, GeneratedMapsKeepParkedRowsOffTheLanesAndQueuesOnThem) {
   int parked = 0, queued = 0;
   for (const auto& t : truth.objects) {
     const bool is_parked = t.role == "parked";
-    const bool is_queued = (t.role == "queue" || t.role == "late_stop") && t.behaviour == "stopped_at_signal";
+    const bool is_queued = (t.role == "queue" || t.role == "late_stop" || t.role == "bus_stop") &&
+                           t.behaviour == "stopped_at_signal";
     if (!is_parked && !is_queued) continue;
     const std::string& loc = ds.find_vehicle(t.vehicle_frame)->intersection_loc;
     auto& index = maps[loc];

@@ -102,6 +102,18 @@ TEST(MotionRuleBuild, QueuesWaitAndParkedRowsStayParkedAsScripted) {
   EXPECT_GE(figure(after, "all", "parked", "precision"), 0.96);
   EXPECT_GE(figure(after, "all", "parked", "recall"), 0.99);
 
+  // covlm stats prints the table beside the usual figures; a truth folder that is not one is a
+  // usage error.
+  int code = -1;
+  const std::string out = testing::run_covlm("stats --work " + (dir / "v3.db").string() + " --truth " + tree.string(), &code);
+  EXPECT_EQ(code, 0) << out;
+  EXPECT_NE(out.find("motion rule            map 4 (sequences)"), std::string::npos) << out;
+  EXPECT_NE(out.find("motion states against the scripted behaviour (sequences per motion rule: map 4)"), std::string::npos)
+      << out;
+  EXPECT_NE(out.find("vehicles_and_riders: "), std::string::npos) << out;
+  testing::run_covlm("stats --work " + (dir / "v3.db").string() + " --truth " + (dir / "nowhere").string(), &code);
+  EXPECT_EQ(code, 2);
+
   // The L1 motion files say which rule decided.
   const fs::path l1 = testing::temp_dir("motion-rule-l1");
   exports::write_l1_files(v3, l1);

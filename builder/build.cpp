@@ -242,8 +242,8 @@ bool pair_affected(const spd::Dataset& ds, const spd::CoopPair& p) {
 // ---------------------------------------------------------------------------------------------
 // rules-v3's map rule for motion states: which intersection each sequence is at, each map read
 // once and only its lanes where the sequences' cooperative boxes are, and per sequence the rule
-// that decides and why. Folded into the sequence's content digest, so a changed, added or
-// removed map redoes the evidence of the sequences it concerns.
+// that decides and why. Folded into the evidence stage's digest, so a changed, added or removed
+// map redoes the evidence of the sequences it concerns.
 
 using LaneIndexes = std::map<std::string, std::unique_ptr<spd::LaneIndex>>;
 

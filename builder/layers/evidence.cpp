@@ -59,7 +59,8 @@ const TrackObservation* nearest_observation(const Track& track, int64_t t_us, in
 // jitter, whatever its length.
 bool stationary_in_window(const MotionResult& m, const MotionRules& r) {
   return m.smoothed_speed_mps < r.stopped_max_speed_mps ||
-         m.smoothed_speed_mps * m.window_extent_s <= r.stopped_max_window_displacement_m;
+         (r.stopped_max_window_displacement_m > 0 &&
+          m.smoothed_speed_mps * m.window_extent_s <= r.stopped_max_window_displacement_m);
 }
 
 }  // namespace

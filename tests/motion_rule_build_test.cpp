@@ -216,7 +216,8 @@ TEST(MotionRuleBuild, GeneratedMapsKeepParkedRowsOffTheLanesAndQueuesOnThem) {
   const auto& queue_types = load_rules(templates_dir() / "rules-v3.json").evidence.motion.queue_lane_types;
   int parked = 0, queued = 0;
   for (const auto& t : truth.objects) {
-    const bool is_parked = t.role == "parked";
+    // Cones stand on the lane edge; the map rule leaves them parked.
+    const bool is_parked = t.role == "parked" && t.type != spd::ObjectClass::TrafficCone;
     const bool is_queued = (t.role == "queue" || t.role == "late_stop" || t.role == "bus_stop") &&
                            t.behaviour == "stopped_at_signal";
     if (!is_parked && !is_queued) continue;

@@ -182,9 +182,7 @@ class Scene {
   int cones() {
     const int arm = pick_arm();
     const double side = rng_.sign();
-    // On the kerb just outside the outermost lane: the map's driving lanes hold only traffic
-    // that moves or queues, so the map rule's truth is what the script says.
-    const double d = side * (hw_ + 0.3);
+    const double d = side * (hw_ - 0.35);
     double s = rng_.uniform(hw_ + 8.0, far_end(arm, 55.0));
     const int n = rng_.uniform_int(3, 6);
     int added = 0;

@@ -239,6 +239,17 @@ Rules load_rules(const std::filesystem::path& path) {
   } else if (!v1) {
     r.fail("record_consistency", "missing (required from rules-v2 on)");
   }
+  if (j.contains("limits")) {
+    if (v1) r.fail("limits", "not a rules-v1 section (rules-v1 files take the default limits)");
+    const json& lim = r.at(j, "", "limits");
+    const int text = r.integer(lim, "limits", "text_field_max_chars");
+    const int note = r.integer(lim, "limits", "note_max_chars");
+    if (text < 1) r.fail("limits.text_field_max_chars", "expected a positive integer");
+    if (note < 1) r.fail("limits.note_max_chars", "expected a positive integer");
+    rules.limits = {static_cast<size_t>(text), static_cast<size_t>(note)};
+  } else if (!v1) {
+    r.fail("limits", "missing (required from rules-v2 on)");
+  }
   return rules;
 }
 

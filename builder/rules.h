@@ -132,6 +132,13 @@ struct RecordConsistencyRules {
   double risk_low_min_distance_m = 60.0;
 };
 
+// How long a reviewed text may be (the "limits" section, required from rules-v2 on; rules-v1
+// files get these defaults). Counted in characters (UTF-8 code points).
+struct FieldLimits {
+  size_t text_field_max_chars = 4000;  // any string of an annotation: a draft, a correction
+  size_t note_max_chars = 2000;        // a decision's note and override note
+};
+
 struct Rules {
   std::string version;  // "rules-v2", "rules-v1"
   std::string sha256;   // of the file's bytes, as recorded in provenance
@@ -146,6 +153,7 @@ struct Rules {
   L4Rules l4;
   // Present from rules-v2 on (required there); without it the record_consistency check is not run.
   std::optional<RecordConsistencyRules> record_consistency;
+  FieldLimits limits;
 };
 
 // Throws std::runtime_error naming the file, the field and what was expected. Every field is

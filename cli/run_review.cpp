@@ -13,6 +13,7 @@
 #include "cli/commands.h"
 #include "cli/dispatch.h"
 #include "cli/review_hooks.h"
+#include "db/audit_db.h"
 #include "db/drafts_db.h"
 #include "db/review_db.h"
 #include "db/review_files.h"
@@ -193,14 +194,16 @@ int Correct(int argc, char** argv) {
 int Regenerate(int argc, char** argv) {
   CLI::App app{"Draft new versions of rejected items, with the reviewers' categories and notes in the prompt.",
                "covlm review regenerate"};
-  std::string work, reviewer = "covlm", note;
+  std::string work, reviewer, note;
   std::vector<std::string> items;
+  bool any_status = false;
   DraftOptions o;
   vlm::ClientConfig& c = o.client;
   c.base_urls.clear();
   app.add_option("items", items, "items to queue first (default: every rejected item)");
   app.add_option("--work", work, "work database")->required()->check(CLI::ExistingFile);
-  app.add_option("--reviewer", reviewer, "who asks (recorded with the request)");
+  app.add_option("--reviewer", reviewer, "who asks (a registered name, recorded with the request)")->required();
+  app.add_flag("--any-status", any_status, "also redraft the given items when they are not rejected");
   app.add_option("--note", note, "a note for the queued items");
   app.add_option("--drafter", o.drafter, "http or offline")->required()->check(CLI::IsMember({"http", "offline"}));
   app.add_option("--spd", o.spd_root, "dataset root (default: the one recorded in the work database)");
@@ -218,7 +221,7 @@ int Regenerate(int argc, char** argv) {
     db::WorkDb w(work);
     if (o.spd_root.empty())
       if (auto root = w.meta("spd_root")) o.spd_root = *root;
-    db::request_regenerations(w.conn(), items, reviewer, note);
+    db::request_regenerations(w.conn(), items, reviewer, note, any_status);
   }
   const DraftReport r = run_drafts(o);
   std::printf("regenerated %lld of %lld item(s) (%lld pass the checks); %lld without a draft\n",
@@ -230,12 +233,26 @@ int Regenerate(int argc, char** argv) {
 int ExportDecisions(int argc, char** argv) {
   CLI::App app{"Write every decision as JSONL (or CSV), oldest first.", "covlm review export-decisions"};
   std::string work, out, format = "jsonl";
-  bool audit = false;
+  bool audit = false, force = false;
   app.add_option("--work", work, "work database")->required()->check(CLI::ExistingFile);
   app.add_option("--out", out, "output file ('-' for stdout)")->required();
   app.add_option("--format", format, "jsonl or csv")->check(CLI::IsMember({"jsonl", "csv"}));
   app.add_flag("--audit", audit, "the audit decisions instead of the review's");
+  app.add_flag("--force", force, "with --audit: read them while an audit is open (recorded in the database)");
   CLI11_PARSE(app, argc, argv);
+  if (audit) {
+    db::WorkDb probe(work, db::Connection::ReadOnly{});
+    if (const auto open = db::open_audit_samples(probe.conn()); !open.empty()) {
+      std::string m;
+      for (const auto& o : open) m += (m.empty() ? "" : "; ") + o;
+      if (!force)
+        throw db::AuditError("the audit is open (" + m + "): its decisions are read once both auditors finished, "
+                             "or with --force, which is recorded");
+      db::WorkDb rw(work);
+      db::record_forced_audit_read(rw.conn(), "review export-decisions --audit --force");
+      std::fprintf(stderr, "covlm review export-decisions: reading an open audit (%s); recorded\n", m.c_str());
+    }
+  }
   db::WorkDb w(work, db::Connection::ReadOnly{});
   const std::string text = db::decisions_text(db::decisions(w.conn(), "", audit), format);
   if (out == "-") {
@@ -273,9 +290,21 @@ int Merge(int argc, char** argv) {
   app.add_option("--work", work, "work database")->required()->check(CLI::ExistingFile);
   app.add_option("--from", from, "the reviewer's copy")->required()->check(CLI::ExistingFile);
   CLI11_PARSE(app, argc, argv);
+  // Read-only first: a file that is not a work database (an empty one, say) is refused, never
+  // given a schema. An older copy then gets the current schema.
+  { db::WorkDb probe(from, db::Connection::ReadOnly{}); }
   db::WorkDb w(work);
-  { db::WorkDb migrate_copy(from); }  // an older copy gets the current schema first
+  { db::WorkDb migrate_copy(from); }
   const auto r = db::merge_decisions(w.conn(), from);
+  // The copy's check results are not trusted: every version it brought in is checked here.
+  size_t unchecked = 0;
+  for (const auto& [item, no] : r.to_check) {
+    const review::CorrectionResult c = review::recheck_version(w, item, no);
+    if (!c.checked) {
+      ++unchecked;
+      std::fprintf(stderr, "covlm review merge: %s version %d stays unchecked: %s\n", item.c_str(), no, c.error.c_str());
+    }
+  }
   std::printf("merged %s: %lld decision(s) appended, %lld already present, %lld version(s) appended (%lld under a new "
               "number), %zu refused, %zu unresolved conflict(s)\n",
               from.c_str(), static_cast<long long>(r.appended), static_cast<long long>(r.already_present),
@@ -283,7 +312,7 @@ int Merge(int argc, char** argv) {
               r.conflicts.size());
   for (const auto& c : r.refused) std::printf("  refused: %s\n", c.c_str());
   for (const auto& c : r.conflicts) std::printf("  conflict: %s\n", c.c_str());
-  return r.conflicts.empty() && r.refused.empty() ? 0 : 4;
+  return r.conflicts.empty() && r.refused.empty() && unchecked == 0 ? 0 : 4;
 }
 
 int Register(int argc, char** argv) {

@@ -274,6 +274,33 @@ bool is_in_audit_sample(Connection& c, std::int64_t sample_id, const std::string
   return s.step();
 }
 
+std::vector<std::string> open_audit_samples(Connection& c) {
+  Statement s(c, "SELECT a.sample_id, COUNT(*), SUM((SELECT COUNT(DISTINCT d.reviewer) FROM decisions d "
+                 "WHERE d.item_id = a.item_id AND d.audit = 1 AND d.version_no = 1) >= 2) "
+                 "FROM audit_items a GROUP BY a.sample_id ORDER BY a.sample_id");
+  std::vector<std::string> out;
+  while (s.step())
+    if (s.int64(2) < s.int64(1))
+      out.push_back("sample " + std::to_string(s.int64(0)) + ": " + std::to_string(s.int64(2)) + " of " +
+                    std::to_string(s.int64(1)) + " items have both verdicts");
+  return out;
+}
+
+void record_forced_audit_read(Connection& c, const std::string& command) {
+  Transaction tx(c);
+  nlohmann::json reads = nlohmann::json::array();
+  {
+    Statement s(c, "SELECT value FROM meta WHERE key = 'audit_forced_reads'");
+    if (s.step()) reads = nlohmann::json::parse(s.text(0), nullptr, false);
+    if (!reads.is_array()) reads = nlohmann::json::array();
+  }
+  reads.push_back({{"command", command}, {"at", now_utc(c)}});
+  Statement u(c, "INSERT INTO meta(key, value) VALUES('audit_forced_reads', ?) "
+                 "ON CONFLICT(key) DO UPDATE SET value = excluded.value");
+  u.bind(1, reads.dump()).run();
+  tx.commit();
+}
+
 AuditJudgements audit_judgements(Connection& c, const AuditSample& sample) {
   std::set<std::string> in_sample;
   for (const auto& it : sample.items) in_sample.insert(it.item_id);

@@ -94,6 +94,15 @@ bool is_in_audit_sample(Connection& c, const std::string& item_id);
 // In this sample.
 bool is_in_audit_sample(Connection& c, std::int64_t sample_id, const std::string& item_id);
 
+// The samples whose audit is open: some item has fewer than two auditors' verdicts. While one is,
+// the audit decisions are not read out (`review export-decisions --audit` refuses without
+// --force): an auditor who read the other's verdicts would not judge blind. One line per open
+// sample ("sample 1: 12 of 40 items have both verdicts").
+std::vector<std::string> open_audit_samples(Connection& c);
+// Records that the audit decisions were read while a sample was open (meta audit_forced_reads,
+// a JSON list of {command, at}), inside its own transaction.
+void record_forced_audit_read(Connection& c, const std::string& command);
+
 // One auditor's standing verdict on a sampled item: their latest audit decision on version 1
 // (the text as first drafted). Decisions on later versions are not part of the audit.
 struct AuditJudgement {

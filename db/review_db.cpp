@@ -1,13 +1,18 @@
 #include "db/review_db.h"
 
+#include <unistd.h>
+
 #include <algorithm>
 #include <cctype>
+#include <mutex>
 #include <set>
 
 #include <nlohmann/json.hpp>
 
 #include "builder/layers/layer.h"
+#include "builder/paths.h"
 #include "builder/util/sha256.h"
+#include "builder/util/utf8.h"
 #include "db/audit_db.h"
 #include "db/review_retractions.h"
 
@@ -94,6 +99,40 @@ std::string unknown_reviewer_message(const std::vector<std::string>& known, cons
   return m + "; register with `covlm review register " + name + "` or pass --new-reviewer";
 }
 
+struct PendingConflict {
+  std::string item_id;
+  int version_no = 0;
+  std::string reviewer;
+  bool audit = false;
+  std::string kind, detail;
+};
+
+// Stores conflicts found by a merge or an import; a later decision (not itself merged or
+// imported) resolves each.
+void store_conflicts(Connection& c, const std::vector<PendingConflict>& found) {
+  if (found.empty()) return;
+  Statement last(c, "SELECT COALESCE(MAX(decision_id), 0), strftime('%Y-%m-%dT%H:%M:%fZ', 'now') FROM main.decisions");
+  last.step();
+  const int64_t after = last.int64(0);
+  const std::string at = last.text(1);
+  Statement ins(c, "INSERT OR IGNORE INTO main.review_conflicts(item_id, version_no, reviewer, audit, kind, detail, "
+                   "after_decision_id, detected_at) VALUES(?, ?, ?, ?, ?, ?, ?, ?)");
+  for (const auto& f : found) {
+    ResetGuard g(ins);
+    ins.bind(1, f.item_id).bind(2, f.version_no).bind(3, f.reviewer).bind(4, f.audit ? 1 : 0).bind(5, f.kind);
+    ins.bind(6, f.detail).bind(7, after).bind(8, at).run();
+  }
+}
+
+// The same reviewer's other, still counted verdict on the same version ("" when none).
+std::string contradicting_verdict(Connection& c, const Decision& d) {
+  Statement s(c, "SELECT verdict FROM main.decisions x WHERE item_id = ? AND version_no = ? AND reviewer = ? "
+                 "AND audit = ? AND verdict != ? AND NOT EXISTS (SELECT 1 FROM main.decision_retractions r "
+                 "WHERE r.decision_uid = x.uid) ORDER BY decided_at DESC, uid DESC LIMIT 1");
+  s.bind(1, d.item_id).bind(2, d.version_no).bind(3, d.reviewer).bind(4, d.audit ? 1 : 0).bind(5, d.verdict);
+  return s.step() ? s.text(0) : std::string();
+}
+
 Decision read_decision(const Statement& s) {
   Decision d;
   d.decision_id = s.int64(0);
@@ -131,12 +170,57 @@ struct ValidationContext {
   std::map<std::string, std::string> categories;
   std::vector<std::string> reviewers;  // registered, sorted
   std::set<std::string> to_register;   // new names of this batch (new_reviewer)
+  FieldLimits limits;
+  std::string now, latest_allowed;     // the clock, and the newest decided_at accepted
 };
+
+ValidationContext validation_context(Connection& c) {
+  ValidationContext vc{category_lookup(c), reviewers(c), {}, field_limits(c), now_utc(c), ""};
+  Statement s(c, "SELECT strftime('%Y-%m-%dT%H:%M:%fZ', 'now', ?)");
+  s.bind(1, "+" + std::to_string(kClockSkewSeconds) + " seconds");
+  s.step();
+  vc.latest_allowed = s.text(0);
+  return vc;
+}
+
+std::string version_created_at(Connection& c, const std::string& item_id, int version_no) {
+  Statement s(c, "SELECT created_at FROM item_versions WHERE item_id = ? AND version_no = ?");
+  s.bind(1, item_id).bind(2, version_no);
+  return s.step() ? s.text(0) : std::string();
+}
+
+// The uid the toolkit gave before uids were bound to the judged text's hash (kept so that files
+// exported then still import: it too is computed from the row, so it cannot be borrowed).
+std::string legacy_decision_uid(const Decision& d, const std::string& decided_at_as_written) {
+  return sha256_hex(json::array({d.item_id, d.version_no, d.reviewer, d.verdict, d.categories, d.note,
+                                 decided_at_as_written, d.audit})
+                        .dump());
+}
+
+// A time field of an imported decision in canonical form; throws naming the field.
+std::string checked_time(const char* field, const std::string& raw, const ValidationContext& vc) {
+  std::string why;
+  const auto t = canonical_utc(raw, &why);
+  if (!t) throw ReviewError(std::string("field '") + field + "': '" + raw + "': " + why);
+  if (*t > vc.latest_allowed)
+    throw ReviewError(std::string("field '") + field + "': " + *t + " is in the future (the clock says " + vc.now +
+                      ", " + std::to_string(kClockSkewSeconds) + " s of skew allowed)");
+  return *t;
+}
+
+void check_length(const char* field, const std::string& text, size_t limit, const std::string& item_id) {
+  const size_t n = utf8_length(text);
+  if (n > limit)
+    throw ReviewError("field '" + std::string(field) + "' of the decision on '" + item_id + "': " + std::to_string(n) +
+                      " characters, the limit is " + std::to_string(limit) + " (the rules file's limits)");
+}
 
 // Checks one decision and resolves its defaults; writes nothing. Throws ReviewError.
 Decision validate(Connection& c, const DecisionInput& in, ValidationContext& vc) {
   if (!in.retracted_at.empty() && in.audit)
     throw ReviewError("field 'retracted_at': audit decisions on '" + in.item_id + "' are never retracted");
+  check_length("note", in.note, vc.limits.note_max_chars, in.item_id);
+  check_length("override_checks", in.override_checks, vc.limits.note_max_chars, in.item_id);
   std::string why;
   if (!parse_item_id(in.item_id, &why)) throw ReviewError(why);
   if (!item_exists(c, in.item_id)) throw ReviewError("unknown item '" + in.item_id + "'");
@@ -185,7 +269,8 @@ Decision validate(Connection& c, const DecisionInput& in, ValidationContext& vc)
   // they are, failing checks included.
   const bool failing = facts.draft_status != "passed";
   if (in.verdict == Verdict::Pass && !in.audit && failing) {
-    if (in.override_checks.empty())
+    if (std::all_of(in.override_checks.begin(), in.override_checks.end(),
+                    [](char ch) { return std::isspace(static_cast<unsigned char>(ch)) != 0; }))
       throw ReviewError("'" + in.item_id + "' version " + std::to_string(d.version_no) +
                         (facts.draft_status == "unchecked" ? std::string(" has not been checked")
                                                            : " fails its checks (" + join(facts.failed_checks, ", ") + ")") +
@@ -195,13 +280,48 @@ Decision validate(Connection& c, const DecisionInput& in, ValidationContext& vc)
   d.note = in.note;
   d.source = in.source;
   d.audit = in.audit;
-  d.decided_at = in.decided_at.empty() ? now_utc(c) : in.decided_at;
-  d.retracted_at = in.retracted_at;
-  d.uid = !in.uid.empty() ? in.uid
-                          : sha256_hex(json::array({d.item_id, d.version_no, d.reviewer, d.verdict, d.categories,
-                                                    d.note, d.decided_at, d.audit})
-                                           .dump());
+  // A decision is dated: one older than the text it judged, or from the future, is not what the
+  // reviewer did, and would win or lose the latest-decision order for the wrong reason.
+  d.decided_at = in.decided_at.empty() ? vc.now : checked_time("decided_at", in.decided_at, vc);
+  if (const std::string created = version_created_at(c, d.item_id, d.version_no); d.decided_at < created)
+    throw ReviewError("field 'decided_at': " + d.decided_at + " is before version " + std::to_string(d.version_no) +
+                      " of '" + d.item_id + "' was written (" + created + ")");
+  if (!in.retracted_at.empty()) {
+    d.retracted_at = checked_time("retracted_at", in.retracted_at, vc);
+    if (d.retracted_at < d.decided_at)
+      throw ReviewError("field 'retracted_at': " + d.retracted_at + " is before the decision (" + d.decided_at + ")");
+  }
+  d.uid = decision_uid(d);
+  if (!in.uid.empty() && in.uid != d.uid) {
+    if (in.decided_at.empty())
+      throw ReviewError("field 'uid': a uid is computed from the decision, its time included; this row has no decided_at");
+    if (in.uid != legacy_decision_uid(d, in.decided_at))
+      throw ReviewError("field 'uid': " + in.uid + " is not this decision's (its item, text, reviewer, verdict, "
+                        "categories, note, time and audit flag give " + d.uid + ")");
+  }
   return d;
+}
+
+// Without a time, a row is the decision already stored with the same content, if there is one:
+// importing the same undated rows again, in any order or beside new ones, adds nothing.
+bool same_decision_stored(Connection& c, const Decision& d) {
+  Statement s(c, "SELECT 1 FROM decisions WHERE item_id = ? AND content_sha256 = ? AND reviewer = ? AND verdict = ? "
+                 "AND categories = ? AND note = ? AND audit = ? LIMIT 1");
+  s.bind(1, d.item_id).bind(2, d.content_sha256).bind(3, d.reviewer).bind(4, d.verdict);
+  s.bind(5, json(d.categories).dump()).bind(6, d.note).bind(7, d.audit ? 1 : 0);
+  return s.step();
+}
+
+bool audit_decision_taken(Connection& c, const std::string& item_id, const std::string& reviewer) {
+  Statement s(c, "SELECT 1 FROM main.decisions WHERE item_id = ? AND reviewer = ? AND audit = 1 LIMIT 1");
+  s.bind(1, item_id).bind(2, reviewer);
+  return s.step();
+}
+
+bool adjudicated_by(Connection& c, const std::string& item_id, const std::string& reviewer) {
+  Statement s(c, "SELECT 1 FROM main.audit_adjudications WHERE item_id = ? AND adjudicator = ? LIMIT 1");
+  s.bind(1, item_id).bind(2, reviewer);
+  return s.step();
 }
 
 bool uid_stored(Connection& c, const std::string& uid) {
@@ -302,6 +422,54 @@ CREATE TABLE IF NOT EXISTS review_conflicts(
     ResetGuard g(u);
     u.bind(1, h).bind(2, id).run();
   }
+}
+
+std::string decision_uid(const Decision& d) {
+  return sha256_hex(
+      json::array({d.item_id, d.content_sha256, d.reviewer, d.verdict, d.categories, d.note, d.decided_at, d.audit})
+          .dump());
+}
+
+void migrate_review_v8(Connection& c) {
+  std::vector<std::pair<std::string, std::string>> renamed;  // old uid -> new uid
+  {
+    Statement s(c, std::string("SELECT ") + kDecisionColumns + " FROM decisions ORDER BY decision_id");
+    std::set<std::string> taken;
+    while (s.step()) {
+      const Decision d = read_decision(s);
+      const std::string uid = decision_uid(d);
+      // Two stored decisions with one content (the same text judged the same way at the same
+      // instant) keep their old uids rather than collide.
+      if (uid != d.uid && taken.insert(uid).second) renamed.emplace_back(d.uid, uid);
+    }
+  }
+  c.exec("PRAGMA defer_foreign_keys = ON");
+  Statement u(c, "UPDATE decisions SET uid = ?2 WHERE uid = ?1 AND NOT EXISTS (SELECT 1 FROM decisions WHERE uid = ?2)");
+  Statement r(c, "UPDATE decision_retractions SET decision_uid = ?2 WHERE decision_uid = ?1");
+  for (const auto& [from, to] : renamed) {
+    ResetGuard g(u), h(r);
+    u.bind(1, from).bind(2, to).run();
+    if (c.changes() > 0) r.bind(1, from).bind(2, to).run();
+  }
+}
+
+FieldLimits field_limits(Connection& c) {
+  std::filesystem::path path = default_rules_path();
+  {
+    Statement s(c, "SELECT value FROM meta WHERE key = 'rules_version'");
+    if (s.step()) {
+      const std::filesystem::path named = templates_dir() / (s.text(0) + ".json");
+      std::error_code ec;
+      if (s.text(0).find('/') == std::string::npos && std::filesystem::is_regular_file(named, ec)) path = named;
+    }
+  }
+  // Read once per file and process: the window records a decision per key press.
+  static std::mutex m;
+  static std::map<std::string, FieldLimits> loaded;
+  const std::lock_guard<std::mutex> lock(m);
+  auto it = loaded.find(path.string());
+  if (it == loaded.end()) it = loaded.emplace(path.string(), load_rules(path).limits).first;
+  return it->second;
 }
 
 const char* review_status_name(ReviewStatus s) {
@@ -407,19 +575,37 @@ namespace {
 
 // Validates a batch: the decisions to write (uids already stored, or twice in the batch, are
 // counted in `present`) and one error line per bad input.
+struct PendingRetraction {
+  Retraction r;
+  std::string where;
+};
+
 std::vector<Decision> prepare(Connection& c, const std::vector<DecisionInput>& ds, ValidationContext& vc,
-                              std::vector<std::string>& errors, int64_t& present, std::vector<Retraction>& retractions) {
+                              std::vector<std::string>& errors, int64_t& present,
+                              std::vector<PendingRetraction>& retractions) {
   std::vector<Decision> out;
-  std::set<std::string> uids;
+  std::set<std::string> uids, auditor_items;
   out.reserve(ds.size());
   for (const auto& in : ds) {
     try {
+      if (!in.retracted_at.empty() && in.decided_at.empty())
+        throw ReviewError("field 'retracted_at': a retraction needs the decision's decided_at");
       Decision d = validate(c, in, vc);
-      if (!d.retracted_at.empty()) retractions.push_back({d.uid, d.item_id, d.reviewer, d.retracted_at, in.source});
-      if (uid_stored(c, d.uid) || !uids.insert(d.uid).second) {
+      if (!d.retracted_at.empty())
+        retractions.push_back({{d.uid, d.item_id, d.reviewer, d.retracted_at, in.source}, in.where});
+      const bool stored =
+          uid_stored(c, d.uid) || (in.decided_at.empty() && in.source == "import" && same_decision_stored(c, d));
+      if (stored || !uids.insert(d.uid).second) {
         ++present;
         continue;
       }
+      // One blind verdict per auditor and item: a second one (after reading the other's, say)
+      // would let the audit's figures follow whatever was decided last.
+      if (d.audit && (audit_decision_taken(c, d.item_id, d.reviewer) || !auditor_items.insert(d.item_id + "\n" + d.reviewer).second))
+        throw ReviewError(d.reviewer + " already gave an audit verdict on '" + d.item_id +
+                          "'; an auditor judges an item once (audit decisions are never retracted)");
+      if (d.audit && adjudicated_by(c, d.item_id, d.reviewer))
+        throw ReviewError(d.reviewer + " adjudicated '" + d.item_id + "' and cannot also audit it");
       out.push_back(std::move(d));
     } catch (const ReviewError& e) {
       errors.push_back(in.where.empty() ? e.what() : in.where + ": " + e.what());
@@ -431,31 +617,52 @@ std::vector<Decision> prepare(Connection& c, const std::vector<DecisionInput>& d
 }  // namespace
 
 std::vector<std::string> decision_errors(Connection& c, const std::vector<DecisionInput>& ds) {
-  ValidationContext vc{category_lookup(c), reviewers(c), {}};
+  ValidationContext vc = validation_context(c);
   std::vector<std::string> errors;
   int64_t present = 0;
-  std::vector<Retraction> retractions;
+  std::vector<PendingRetraction> retractions;
   prepare(c, ds, vc, errors, present, retractions);
   return errors;
 }
 
 std::vector<Decision> record_decisions(Connection& c, const std::vector<DecisionInput>& ds, int64_t* already_present,
                                        int64_t* retracted) {
-  ValidationContext vc{category_lookup(c), reviewers(c), {}};
   Transaction tx(c);
+  ValidationContext vc = validation_context(c);
   std::vector<std::string> errors;
   int64_t present = 0;
-  std::vector<Retraction> retractions;
+  std::vector<PendingRetraction> retractions;
   std::vector<Decision> out = prepare(c, ds, vc, errors, present, retractions);
-  if (!errors.empty())
-    throw ReviewError(errors.size() == 1 ? errors[0]
-                                         : std::to_string(errors.size()) + " bad decisions, none recorded:\n  " +
-                                               join(errors, "\n  "));
+  auto fail_if_errors = [&] {
+    if (!errors.empty())
+      throw ReviewError(errors.size() == 1 ? errors[0]
+                                           : std::to_string(errors.size()) + " bad decisions, none recorded:\n  " +
+                                                 join(errors, "\n  "));
+  };
+  fail_if_errors();
   for (const auto& name : vc.to_register) register_reviewer(c, name, /*allow_similar=*/true);
-  for (auto& d : out) insert_decision(c, d);
+  std::vector<PendingConflict> found;
+  for (auto& d : out) {
+    // A live decision is the reviewer changing their mind; an imported one that contradicts
+    // what they decided here is two records disagreeing, which a person settles.
+    if (d.source == "import")
+      if (const std::string other = contradicting_verdict(c, d); !other.empty())
+        found.push_back({d.item_id, d.version_no, d.reviewer, d.audit, "decision",
+                         "reviewer " + d.reviewer + ": " + other + " here, " + d.verdict + " imported (decided " +
+                             d.decided_at + "); " + d.reviewer + " judges it again to resolve"});
+    insert_decision(c, d);
+  }
   // After the decisions, so a retraction of one imported in the same file finds it.
   int64_t added = 0;
-  for (const auto& r : retractions) added += append_retraction(c, r) ? 1 : 0;
+  for (const auto& p : retractions) {
+    try {
+      added += append_retraction(c, p.r) ? 1 : 0;
+    } catch (const ReviewError& e) {
+      errors.push_back(p.where.empty() ? e.what() : p.where + ": " + e.what());
+    }
+  }
+  fail_if_errors();
+  store_conflicts(c, found);
   tx.commit();
   if (already_present) *already_present = present;
   if (retracted) *retracted = added;
@@ -490,7 +697,7 @@ using LatestMap = std::map<std::string, std::map<std::string, LatestDecision>>;
 constexpr const char* kUnresolvedConflicts =
     "SELECT c.item_id, c.version_no, c.reviewer, c.kind, c.detail, c.audit FROM review_conflicts c "
     "WHERE (?1 = '' OR c.item_id = ?1) AND NOT EXISTS (SELECT 1 FROM decisions d WHERE d.item_id = c.item_id "
-    "AND d.audit = c.audit AND d.decision_id > c.after_decision_id AND d.source != 'merge' AND ("
+    "AND d.audit = c.audit AND d.decision_id > c.after_decision_id AND d.source NOT IN ('merge', 'import') AND ("
     "(c.kind = 'decision' AND d.reviewer = c.reviewer AND d.version_no = c.version_no) OR "
     "(c.kind = 'correction' AND d.version_no = (SELECT MAX(version_no) FROM item_versions v WHERE v.item_id = c.item_id))))"
     // A verdict conflict on a version that has since been superseded no longer matters.
@@ -501,10 +708,11 @@ std::vector<ItemStatus> statuses_and_latest(Connection& c, const StatusFilter& f
   if (!f.status.empty()) require_review_status(f.status);
   std::vector<ItemStatus> out;
   std::map<std::string, size_t> index;
+  std::vector<std::string> hashes;  // of each item's current text
   {
     Statement s(c,
                 "SELECT i.item_id, i.layer, i.sample_id, i.template_id, fr.split, "
-                "COALESCE(v.version_no, 0), COALESCE(v.origin, ''), COALESCE(v.draft_status, '') "
+                "COALESCE(v.version_no, 0), COALESCE(v.origin, ''), COALESCE(v.draft_status, ''), v.content "
                 "FROM items i JOIN frames fr ON fr.sample_id = i.sample_id "
                 "LEFT JOIN item_versions v ON v.item_id = i.item_id AND v.version_no = "
                 "(SELECT MAX(version_no) FROM item_versions w WHERE w.item_id = i.item_id) "
@@ -524,20 +732,25 @@ std::vector<ItemStatus> statuses_and_latest(Connection& c, const StatusFilter& f
       st.code = st.version_no ? ReviewStatus::Pending : ReviewStatus::Undrafted;
       index[st.item_id] = out.size();
       out.push_back(std::move(st));
+      hashes.push_back(s.is_null(8) ? std::string() : content_sha256(s.text(8)));
     }
   }
   {
     // One frame's status (the window, a sheet) must not read every decision of the database.
-    Statement s(c, "SELECT d.item_id, d.version_no, d.reviewer, d.verdict, d.categories, d.override_checks "
+    Statement s(c, "SELECT d.item_id, d.content_sha256, d.reviewer, d.verdict, d.categories, d.override_checks "
                    "FROM decisions d WHERE d.audit = 0 AND "
                    "(?1 = '' OR d.item_id IN (SELECT item_id FROM items WHERE sample_id = ?1)) "
                    // A retracted decision (db/review_retractions.h) no longer counts.
                    "AND NOT EXISTS (SELECT 1 FROM decision_retractions r WHERE r.decision_uid = d.uid) "
-                   "ORDER BY d.decision_id");
+                   // Latest by when it was decided, not when it arrived here (an import or merge
+                   // brings old decisions late); the uid breaks ties the same way in every copy.
+                   "ORDER BY d.decided_at, d.uid");
     s.bind(1, f.sample_id);
     while (s.step()) {
+      // A decision judges text: it counts for the current version when that is the text it
+      // judged, so a regenerated draft identical to a rejected one is still rejected.
       auto it = index.find(s.text(0));
-      if (it == index.end() || out[it->second].version_no != s.integer(1)) continue;
+      if (it == index.end() || hashes[it->second] != s.text(1)) continue;
       latest[s.text(0)][s.text(2)] = {s.text(3), json::parse(s.text(4)).get<std::vector<std::string>>(),
                                       !s.text(5).empty()};
     }
@@ -651,13 +864,24 @@ void request_regeneration(Connection& c, const std::string& item_id, const std::
 }
 
 std::vector<std::string> request_regenerations(Connection& c, std::vector<std::string> items,
-                                               const std::string& reviewer, const std::string& note) {
+                                               const std::string& reviewer, const std::string& note, bool any_status) {
+  require_reviewer(c, reviewer);
   std::set<std::string> open;
   for (const auto& r : open_regeneration_requests(c)) open.insert(r.item_id);
   if (items.empty()) {
     StatusFilter f;
     f.status = review_status_name(ReviewStatus::Reject);
     for (const auto& s : item_statuses(c, f)) items.push_back(s.item_id);
+  } else if (!any_status) {
+    std::vector<std::string> bad;
+    for (const auto& it : items) {
+      const auto st = item_status(c, it);
+      if (!st) bad.push_back("unknown item '" + it + "'");
+      else if (st->code != ReviewStatus::Reject && st->code != ReviewStatus::Regenerating)
+        bad.push_back("'" + it + "' is " + st->status + ", not rejected");
+    }
+    if (!bad.empty())
+      throw ReviewError("regeneration redrafts rejected items (--any-status to redraft others): " + join(bad, "; "));
   }
   std::vector<std::string> queued;
   for (const auto& it : items) {
@@ -712,13 +936,34 @@ std::vector<VersionRow> versions_of(Connection& c, const char* schema, const std
   return out;
 }
 
-struct PendingConflict {
-  std::string item_id;
-  int version_no = 0;
-  std::string reviewer;
-  bool audit = false;
-  std::string kind, detail;
-};
+}  // namespace
+
+namespace {
+
+// A copy is mergeable only when it was built from the same source tree with the same rules: the
+// rules' hash, and each shared sequence's keyframes digest (which covers the tree's content).
+void require_same_provenance(Connection& into, const std::string& other_path) {
+  auto meta = [&](const char* schema, const char* key) {
+    Statement s(into, std::string("SELECT value FROM ") + schema + ".meta WHERE key = ?");
+    s.bind(1, key);
+    return s.step() ? s.text(0) : std::string();
+  };
+  for (const char* key : {"rules_sha256", "split_sha256", "templates_sha256"})
+    if (meta("main", key) != meta("other", key))
+      throw ReviewError(other_path + ": built with other rules or templates (meta " + key + " " +
+                        (meta("other", key).empty() ? "(none)" : meta("other", key)) + ", this database has " +
+                        (meta("main", key).empty() ? "(none)" : meta("main", key)) + "); nothing merged");
+  Statement s(into, "SELECT o.sequence_id, o.digest = m.digest FROM other.stage_progress o JOIN main.stage_progress m "
+                    "ON m.stage = o.stage AND m.sequence_id = o.sequence_id WHERE o.stage = 'keyframes' ORDER BY 1");
+  int shared = 0;
+  while (s.step()) {
+    ++shared;
+    if (s.integer(1) == 0)
+      throw ReviewError(other_path + ": sequence " + s.text(0) +
+                        " was built from other source data than this database's; nothing merged");
+  }
+  if (shared == 0) throw ReviewError(other_path + ": shares no built sequence with this database; nothing merged");
+}
 
 }  // namespace
 
@@ -742,10 +987,29 @@ MergeReport merge_decisions(Connection& into, const std::string& other_path) {
       throw ReviewError(other_path + ": schema version " + std::to_string(v.integer(0)) +
                         " has no content hashes; open it once with this toolkit (it migrates) and merge again");
   }
+  require_same_provenance(into, other_path);
   Transaction tx(into);
+  // The copy's reviewers obey the rules of registering here: a name close to a registered one
+  // is far more often a typo than a person, so its decisions stay out until it is registered.
+  std::map<std::string, std::string> refused_names;  // name -> why
   {
-    Statement s(into, "INSERT OR IGNORE INTO main.reviewers(name, registered_at) SELECT name, registered_at FROM other.reviewers");
-    s.run();
+    const auto known = reviewers(into);
+    Statement s(into, "SELECT name, registered_at FROM other.reviewers WHERE name NOT IN (SELECT name FROM main.reviewers) "
+                      "ORDER BY name");
+    Statement ins(into, "INSERT INTO main.reviewers(name, registered_at) VALUES(?, ?)");
+    while (s.step()) {
+      const std::string name = s.text(0);
+      if (!valid_reviewer_name(name)) {
+        refused_names[name] = name_rule(name);
+      } else if (const auto close = similar_reviewer(known, name)) {
+        refused_names[name] = "reviewer '" + name + "' is close to the registered '" + *close +
+                              "'; register them here (covlm review register " + name +
+                              " --new-reviewer) if this is a different person, and merge again";
+      } else {
+        ResetGuard g(ins);
+        ins.bind(1, name).bind(2, s.text(1)).run();
+      }
+    }
   }
   std::vector<PendingConflict> found;
   // item -> copy version number -> (this database's version number, the copy version's hash)
@@ -755,6 +1019,8 @@ MergeReport merge_decisions(Connection& into, const std::string& other_path) {
   {
     Statement s(into, "SELECT DISTINCT o.item_id FROM other.item_versions o JOIN main.items i ON i.item_id = o.item_id "
                       "ORDER BY o.item_id");
+    // (A version's own check results in the copy are not taken: the copy may say anything. The
+    // caller runs the checks on every version this brings in; until then they are unchecked.)
     while (s.step()) item_ids.push_back(s.text(0));
   }
   for (const auto& item : item_ids) {
@@ -775,19 +1041,23 @@ MergeReport merge_decisions(Connection& into, const std::string& other_path) {
             "its " + ov.origin + " text differs from this database's (drafted differently)";
         continue;
       }
+      if (!ov.author.empty() && refused_names.count(ov.author)) {
+        unmapped[item + "#" + std::to_string(ov.version_no)] = refused_names[ov.author];
+        rep.refused.push_back(item + " version " + std::to_string(ov.version_no) + " in " + other_path + ": " +
+                              refused_names[ov.author]);
+        continue;
+      }
       // The copy's correction (or regenerated draft) is new here: it gets the next free number.
       const int no = mine.empty() ? 1 : mine.back().version_no + 1;
       Statement ins(into,
                     "INSERT INTO main.item_versions(item_id, version_no, origin, content, draft_status, attempts, "
                     "drafter, model, server_model, params, prompt_sha256, prompts_version, image_hashes, request_key, "
-                    "author, note, created_at) SELECT item_id, ?, origin, content, draft_status, attempts, "
+                    "author, note, created_at) SELECT item_id, ?, origin, content, 'unchecked', attempts, "
                     "drafter, model, server_model, params, prompt_sha256, prompts_version, image_hashes, request_key, "
                     "author, note, created_at FROM other.item_versions WHERE version_id = ?");
       ins.bind(1, no).bind(2, ov.version_id).run();
       const int64_t new_id = into.last_insert_rowid();
-      Statement checks(into, "INSERT INTO main.check_results(version_id, check_name, passed, messages) "
-                             "SELECT ?, check_name, passed, messages FROM other.check_results WHERE version_id = ?");
-      checks.bind(1, new_id).bind(2, ov.version_id).run();
+      rep.to_check.emplace_back(item, no);
       ++rep.corrections_appended;
       const auto taken = std::find_if(mine.begin(), mine.end(), [&](const VersionRow& m) { return m.version_no == ov.version_no; });
       if (no != ov.version_no) ++rep.renumbered;
@@ -826,45 +1096,59 @@ MergeReport merge_decisions(Connection& into, const std::string& other_path) {
                             ", not that version's");
       continue;
     }
+    if (decision_uid(d) != d.uid) {
+      rep.refused.push_back(what + ": its uid is not its content's (edited in the copy)");
+      continue;
+    }
+    if (std::string why; canonical_utc(d.decided_at, &why) != d.decided_at) {
+      rep.refused.push_back(what + ": decided_at '" + d.decided_at + "' is not a stored time (" +
+                            (why.empty() ? "not in canonical form" : why) + ")");
+      continue;
+    }
+    if (const auto bad = refused_names.find(d.reviewer); bad != refused_names.end()) {
+      rep.refused.push_back(what + ": " + bad->second);
+      continue;
+    }
     const int no = v->second.first;
     if (d.audit && no != 1) {
       rep.refused.push_back(what + ": an audit decision, but that text is version " + std::to_string(no) + " here");
       continue;
     }
-    Statement other_verdict(into, "SELECT verdict FROM main.decisions WHERE item_id = ? AND version_no = ? AND reviewer = ? "
-                                  "AND audit = ? AND verdict != ? ORDER BY decision_id DESC LIMIT 1");
-    other_verdict.bind(1, d.item_id).bind(2, no).bind(3, d.reviewer).bind(4, d.audit ? 1 : 0).bind(5, d.verdict);
-    if (other_verdict.step())
-      found.push_back({d.item_id, no, d.reviewer, d.audit, "decision",
-                       "reviewer " + d.reviewer + ": " + other_verdict.text(0) + " here, " + d.verdict + " in " +
-                           other_path + "; " + d.reviewer + " judges it again to resolve"});
+    if (d.audit && !is_in_audit_sample(into, d.item_id)) {
+      rep.refused.push_back(what + ": an audit decision on an item in no audit sample of this database");
+      continue;
+    }
+    if (d.audit && audit_decision_taken(into, d.item_id, d.reviewer)) {
+      rep.refused.push_back(what + ": " + d.reviewer + " already gave an audit verdict on it here (one per auditor)");
+      continue;
+    }
     d.version_no = no;
+    if (const std::string other = contradicting_verdict(into, d); !other.empty())
+      found.push_back({d.item_id, no, d.reviewer, d.audit, "decision",
+                       "reviewer " + d.reviewer + ": " + other + " here, " + d.verdict + " in " + other_path + "; " +
+                           d.reviewer + " judges it again to resolve"});
     d.round = no;
     d.source = "merge";
     insert_decision(into, d);
     ++rep.appended;
   }
   {
-    // The copy's undos come along for the decisions this database now has (matched by uid).
+    // The copy's undos come along for the decisions this database now has (matched by uid), each
+    // held to the rules of a retraction (db/review_retractions.h).
     Statement has(into, "SELECT 1 FROM other.sqlite_master WHERE type = 'table' AND name = 'decision_retractions'");
-    if (has.step())
-      into.exec("INSERT OR IGNORE INTO main.decision_retractions(decision_uid, item_id, reviewer, retracted_at, source) "
-                "SELECT r.decision_uid, r.item_id, r.reviewer, r.retracted_at, 'merge' FROM other.decision_retractions r "
-                "WHERE r.decision_uid IN (SELECT uid FROM main.decisions) ORDER BY r.retraction_id");
-  }
-  if (!found.empty()) {
-    Statement last(into, "SELECT COALESCE(MAX(decision_id), 0), strftime('%Y-%m-%dT%H:%M:%fZ', 'now') FROM main.decisions");
-    last.step();
-    const int64_t after = last.int64(0);
-    const std::string at = last.text(1);
-    Statement ins(into, "INSERT OR IGNORE INTO main.review_conflicts(item_id, version_no, reviewer, audit, kind, detail, "
-                        "after_decision_id, detected_at) VALUES(?, ?, ?, ?, ?, ?, ?, ?)");
-    for (const auto& f : found) {
-      ResetGuard g(ins);
-      ins.bind(1, f.item_id).bind(2, f.version_no).bind(3, f.reviewer).bind(4, f.audit ? 1 : 0).bind(5, f.kind);
-      ins.bind(6, f.detail).bind(7, after).bind(8, at).run();
+    if (has.step()) {
+      Statement s(into, "SELECT r.decision_uid, r.item_id, r.reviewer, r.retracted_at FROM other.decision_retractions r "
+                        "WHERE r.decision_uid IN (SELECT uid FROM main.decisions) ORDER BY r.retraction_id");
+      while (s.step()) {
+        try {
+          append_retraction(into, {s.text(0), s.text(1), s.text(2), s.text(3), "merge"});
+        } catch (const ReviewError& e) {
+          rep.refused.push_back(std::string(e.what()) + " in " + other_path);
+        }
+      }
     }
   }
+  store_conflicts(into, found);
   tx.commit();
   rep.conflicts = unresolved_conflicts(into);
   return rep;
@@ -873,9 +1157,18 @@ MergeReport merge_decisions(Connection& into, const std::string& other_path) {
 void checkout_copy(Connection& c, const std::string& out) {
   std::error_code ec;
   if (std::filesystem::exists(out, ec)) throw ReviewError(out + ": exists; choose a new file");
-  // VACUUM INTO writes a consistent snapshot even while others write to the database.
-  Statement s(c, "VACUUM INTO ?");
-  s.bind(1, out).run();
+  // VACUUM INTO writes a consistent snapshot even while others write to the database; into a
+  // temporary name first, so a killed checkout never leaves a file that opens as a database.
+  const std::string tmp = out + ".partial-" + std::to_string(::getpid());
+  std::filesystem::remove(tmp, ec);
+  try {
+    Statement s(c, "VACUUM INTO ?");
+    s.bind(1, tmp).run();
+    std::filesystem::rename(tmp, out);
+  } catch (...) {
+    std::filesystem::remove(tmp, ec);
+    throw;
+  }
 }
 
 }  // namespace covlm::db

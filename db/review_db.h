@@ -7,7 +7,9 @@
 // refused on every path (mark, window, import, merge). A version whose automatic checks fail
 // can only be passed with an override note, which is stored with the decision.
 //
-// Status of an item, from its current version (highest version number):
+// Status of an item, from its current version (highest version number) and the decisions on its
+// text (a decision on an earlier version with the same text counts; "latest" is by decided_at,
+// then uid, so the order decisions arrived in never matters):
 //   undrafted     no version yet
 //   pending       no decision on the current version, or only passes of a version that fails
 //                 its checks without an override
@@ -29,13 +31,18 @@
 #include <stdexcept>
 #include <string>
 #include <string_view>
+#include <utility>
 #include <vector>
 
+#include "builder/rules.h"
 #include "db/sqlite.h"
 
 namespace covlm::db {
 
 const char* review_schema_v4();
+// Schema v8: every stored decision's uid recomputed from its content (decision_uid), the
+// retractions following their decisions' new uids.
+void migrate_review_v8(Connection& c);
 // Schema v5: content hash and override note per decision (existing decisions get the hash of
 // the version they name), merge conflicts, and the audit tables (db/audit_db.h).
 void migrate_review_v5(Connection& c);
@@ -125,7 +132,7 @@ struct DecisionInput {
 
 struct Decision {
   int64_t decision_id = 0;
-  std::string uid;  // stable across copies: SHA-256 of item, version, reviewer, verdict, time
+  std::string uid;  // decision_uid(): the same decision has the same uid in every copy
   std::string item_id;
   int version_no = 0;
   std::string reviewer;
@@ -138,6 +145,18 @@ struct Decision {
   std::string override_checks;  // non-empty: passed although a check fails
   std::string retracted_at;     // "" unless taken back (review_retractions.h)
 };
+
+// A decision's identity: SHA-256 of its item, the hash of the text judged, reviewer, verdict,
+// categories, note, decided_at and audit flag. An imported or merged decision whose uid is not
+// this is refused, so a uid can neither be borrowed nor forged.
+std::string decision_uid(const Decision& d);
+
+// How far ahead of this machine's clock a decided_at or retracted_at may be.
+inline constexpr int kClockSkewSeconds = 300;
+
+// The field limits of the rules the database was built with (templates_dir()/<rules_version>.json
+// when the meta table names one that exists, else the default rules file).
+FieldLimits field_limits(Connection& c);
 
 // Validates and appends one decision in its own transaction (durable when this returns with a
 // Full-durability connection). Throws ReviewError on bad input.
@@ -196,9 +215,12 @@ struct RegenerationRequest {
 void request_regeneration(Connection& c, const std::string& item_id, const std::string& reviewer,
                           const std::string& note);
 // Queues the given items (default: every rejected item) that have no open request, each with
-// `note` or else the latest reject note on it. Returns the items queued.
+// `note` or else the latest reject note on it, naming the registered reviewer who asked.
+// Explicit items must be rejected unless any_status (ReviewError naming the others). Returns the
+// items queued.
 std::vector<std::string> request_regenerations(Connection& c, std::vector<std::string> items,
-                                               const std::string& reviewer, const std::string& note);
+                                               const std::string& reviewer, const std::string& note,
+                                               bool any_status = false);
 std::vector<RegenerationRequest> open_regeneration_requests(Connection& c);
 void close_regeneration_request(Connection& c, const std::string& item_id, int new_version_no);
 
@@ -207,10 +229,17 @@ struct MergeReport {
   int64_t corrections_appended = 0;  // versions of the copy this database lacked
   int64_t renumbered = 0;            // of them, stored under a new number (the number was taken)
   std::vector<std::string> refused;  // decisions not taken: hash not their version's, unknown item
+  // The versions brought in, stored unchecked: the caller runs the checks on each (the copy's
+  // statuses and check results are never taken).
+  std::vector<std::pair<std::string, int>> to_check;
   std::vector<std::string> conflicts;  // every unresolved conflict after the merge
 };
 // Appends the versions and decisions of another work database that this one lacks; never
-// overwrites or deletes. A copy's correction whose number is taken here by other text becomes
+// overwrites or deletes. Refused (ReviewError, nothing written) when the copy was built with other
+// rules or from other source data. A copy's decision is refused when its uid is not its content's,
+// its reviewer is not registered here and is close to a registered name, or it is an audit
+// decision on an item in no sample here or a second audit verdict of its auditor; its
+// retractions obey the rules of db/review_retractions.h. A copy's correction whose number is taken here by other text becomes
 // a new version; decisions follow the text they judged (by hash). Conflicts are stored and
 // reported by every merge until a new decision on the version resolves them; merging the same
 // copy again changes nothing.

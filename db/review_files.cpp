@@ -3,11 +3,13 @@
 #include <algorithm>
 #include <fstream>
 #include <map>
+#include <set>
 #include <sstream>
 
 #include <nlohmann/json.hpp>
 
-#include "builder/util/sha256.h"
+#include "builder/util/json_strict.h"
+#include "builder/util/utf8.h"
 
 namespace covlm::db {
 namespace {
@@ -34,37 +36,50 @@ struct CsvRow {
   int line = 0;  // where the row starts (a quoted field may span lines)
 };
 
-// RFC 4180: quoted fields may hold commas, line breaks and doubled quotes.
-std::vector<CsvRow> parse_csv(const std::string& text) {
+// RFC 4180: quoted fields may hold commas, line breaks and doubled quotes. Anything else is an
+// error naming the line: a quote inside an unquoted field, text after a closing quote, a quote
+// left open at the end of the file. Blank lines are skipped.
+std::vector<CsvRow> parse_csv(const std::string& text, const std::string& path, std::string& error) {
   std::vector<CsvRow> rows(1);
   rows.back().line = 1;
   std::string field;
-  bool quoted = false;
-  int line = 1;
+  bool quoted = false, was_quoted = false;
+  int line = 1, quote_line = 0;
+  auto fail = [&](int at, const std::string& m) {
+    error = path + ":" + std::to_string(at) + ": " + m;
+    return std::vector<CsvRow>();
+  };
   for (size_t i = 0; i < text.size(); ++i) {
     const char c = text[i];
     if (quoted) {
       if (c == '"' && i + 1 < text.size() && text[i + 1] == '"') field.push_back('"'), ++i;
-      else if (c == '"') quoted = false;
+      else if (c == '"') quoted = false, was_quoted = true;
       else {
         if (c == '\n') ++line;
         field.push_back(c);
       }
-    } else if (c == '"') {
-      quoted = true;
     } else if (c == ',') {
       rows.back().fields.push_back(field);
       field.clear();
+      was_quoted = false;
     } else if (c == '\n' || c == '\r') {
       if (c == '\r' && i + 1 < text.size() && text[i + 1] == '\n') ++i;
       rows.back().fields.push_back(field);
       field.clear();
+      was_quoted = false;
       rows.push_back({{}, ++line});
+    } else if (was_quoted) {
+      return fail(line, "text after a closing quote (a quoted field ends at a comma or the line's end)");
+    } else if (c == '"') {
+      if (!field.empty()) return fail(line, "a quote inside an unquoted field (quote the whole field and double the quote)");
+      quoted = true;
+      quote_line = line;
     } else {
       field.push_back(c);
     }
   }
-  if (!field.empty() || !rows.back().fields.empty()) rows.back().fields.push_back(field);
+  if (quoted) return fail(quote_line, "a quoted field is never closed");
+  if (!field.empty() || was_quoted || !rows.back().fields.empty()) rows.back().fields.push_back(field);
   std::vector<CsvRow> kept;
   for (auto& r : rows)
     if (!(r.fields.empty() || (r.fields.size() == 1 && r.fields[0].empty()))) kept.push_back(std::move(r));
@@ -79,16 +94,46 @@ std::string slurp(const std::string& path) {
   return ss.str();
 }
 
+// The fields a decision file may carry; anything else is more likely a typo than data.
+const std::set<std::string>& known_fields() {
+  static const std::set<std::string> k = {"item_id", "reviewer",       "verdict",         "categories", "note",
+                                          "decided_at", "version",     "content_sha256",  "override_checks",
+                                          "uid",      "retracted_at",  "round",           "source",     "audit"};
+  return k;
+}
+
+std::string known_field_list() {
+  std::string out;
+  for (const auto& k : known_fields()) out += (out.empty() ? "" : ", ") + k;
+  return out;
+}
+
+// The leading characters that make a spreadsheet read a cell as a formula.
+bool formula_lead(char c) { return c == '=' || c == '+' || c == '-' || c == '@' || c == '\t' || c == '\r'; }
+
+// Undoes the export's neutralisation: "'=SUM(A1)" was written for "=SUM(A1)".
+std::string csv_cell_text(std::string v) {
+  if (v.size() >= 2 && v[0] == '\'' && (formula_lead(v[1]) || v[1] == '\'')) v.erase(0, 1);
+  return v;
+}
+
 // The fields of one row as text, whatever the file's format.
 using Row = std::map<std::string, std::string>;
 
 void to_input(const Row& r, const std::string& where, const std::string& default_reviewer, bool audit,
-              const std::string& file_sha, DecisionFile& out) {
+              DecisionFile& out) {
   auto get = [&](const char* k) {
     auto it = r.find(k);
     return it == r.end() ? std::string() : it->second;
   };
   std::vector<std::string> bad;
+  for (const auto& [k, v] : r)
+    if (const size_t at = utf8_invalid_at(v); at != std::string::npos)
+      bad.push_back("field '" + k + "': not valid UTF-8 (byte " + std::to_string(at + 1) + " of the field)");
+  if (!bad.empty()) {
+    for (const auto& b : bad) out.errors.push_back(where + ": " + b);
+    return;
+  }
   DecisionInput d;
   d.where = where;
   d.item_id = get("item_id");
@@ -116,11 +161,13 @@ void to_input(const Row& r, const std::string& where, const std::string& default
   d.override_checks = get("override_checks");
   d.retracted_at = get("retracted_at");
   d.uid = get("uid");
-  // Without a uid or a time, the row is identified by the file's bytes and its line: the same
-  // file twice is one import, the same row in a later file is a new decision.
-  if (d.uid.empty() && d.decided_at.empty()) d.uid = sha256_hex(file_sha + "|" + where + "|" + json(r).dump());
   d.source = "import";
-  d.audit = audit;
+  // An exported audit row says so; without the field, --audit decides.
+  const std::string a = get("audit");
+  if (a == "true" || a == "1") d.audit = true;
+  else if (a == "false" || a == "0") d.audit = false;
+  else if (a.empty()) d.audit = audit;
+  else bad.push_back("field 'audit': expected true or false, got '" + a + "'");
   if (!bad.empty()) {
     for (const auto& b : bad) out.errors.push_back(where + ": " + b);
     return;
@@ -145,18 +192,30 @@ DecisionFile read_decision_file(const std::string& path, const std::string& defa
   std::string text = slurp(path);
   // Spreadsheet programs write a byte-order mark at the start of a UTF-8 CSV.
   if (text.compare(0, 3, "\xEF\xBB\xBF") == 0) text.erase(0, 3);
-  const std::string file_sha = sha256_hex(text);
   DecisionFile out;
   const bool is_csv = path.size() >= 4 && path.substr(path.size() - 4) == ".csv";
   if (is_csv) {
-    const auto rows = parse_csv(text);
-    if (rows.empty()) return out;
+    std::string error;
+    const auto rows = parse_csv(text, path, error);
+    if (!error.empty()) {
+      out.errors.push_back(error);
+      return out;
+    }
+    if (rows.empty()) {
+      out.errors.push_back(path + ":1: empty file (expected a header row and at least one decision)");
+      return out;
+    }
     const auto& header = rows[0].fields;
+    std::set<std::string> seen;
+    for (const auto& h : header) {
+      if (!seen.insert(h).second) out.errors.push_back(path + ":1: header: column '" + h + "' appears twice");
+      else if (!known_fields().count(h))
+        out.errors.push_back(path + ":1: header: unknown column '" + h + "' (expected " + known_field_list() + ")");
+    }
     for (const char* need : {"item_id", "verdict"})
-      if (std::find(header.begin(), header.end(), need) == header.end()) {
-        out.errors.push_back(path + ":1: header: expected a column '" + need + "'");
-        return out;
-      }
+      if (!seen.count(need)) out.errors.push_back(path + ":1: header: expected a column '" + need + "'");
+    if (!out.errors.empty()) return out;
+    if (rows.size() == 1) out.errors.push_back(path + ":1: a header row and no decisions");
     for (size_t r = 1; r < rows.size(); ++r) {
       const std::string where = path + ":" + std::to_string(rows[r].line);
       if (rows[r].fields.size() > header.size()) {
@@ -165,8 +224,8 @@ DecisionFile read_decision_file(const std::string& path, const std::string& defa
         continue;
       }
       Row row;
-      for (size_t i = 0; i < rows[r].fields.size(); ++i) row[header[i]] = rows[r].fields[i];
-      to_input(row, where, default_reviewer, audit, file_sha, out);
+      for (size_t i = 0; i < rows[r].fields.size(); ++i) row[header[i]] = csv_cell_text(rows[r].fields[i]);
+      to_input(row, where, default_reviewer, audit, out);
     }
     return out;
   }
@@ -176,15 +235,34 @@ DecisionFile read_decision_file(const std::string& path, const std::string& defa
     ++line_no;
     if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
     const std::string where = path + ":" + std::to_string(line_no);
+    if (const size_t at = utf8_invalid_at(line); at != std::string::npos) {
+      out.errors.push_back(where + ": not valid UTF-8 (byte " + std::to_string(at + 1) + " of the line)");
+      continue;
+    }
     const json j = json::parse(line, nullptr, false);
     if (!j.is_object()) {
       out.errors.push_back(where + ": expected one JSON object per line");
       continue;
     }
+    if (const std::string dup = duplicate_json_key(line); !dup.empty()) {
+      out.errors.push_back(where + ": field '" + dup + "' appears twice");
+      continue;
+    }
     Row row;
-    for (const auto& [k, v] : j.items()) row[k] = field_text(v);
-    to_input(row, where, default_reviewer, audit, file_sha, out);
+    std::vector<std::string> unknown;
+    for (const auto& [k, v] : j.items()) {
+      if (!known_fields().count(k)) unknown.push_back(k);
+      row[k] = field_text(v);
+    }
+    if (!unknown.empty()) {
+      for (const auto& k : unknown)
+        out.errors.push_back(where + ": unknown field '" + k + "' (expected " + known_field_list() + ")");
+      continue;
+    }
+    to_input(row, where, default_reviewer, audit, out);
   }
+  if (line_no == 0 || (out.decisions.empty() && out.errors.empty()))
+    out.errors.push_back(path + ":1: empty file (expected one JSON object per line)");
   return out;
 }
 
@@ -218,23 +296,27 @@ ImportReport import_decision_file(Connection& c, const std::string& path, const 
 }
 
 std::string decisions_text(const std::vector<Decision>& ds, const std::string& format) {
+  // Quoted, and a cell a spreadsheet would run as a formula gets a leading apostrophe (the
+  // reader takes it off again).
   auto csv = [](const std::string& s) {
     std::string q = "\"";
+    if (!s.empty() && (formula_lead(s[0]) || (s.size() >= 2 && s[0] == '\'' && (formula_lead(s[1]) || s[1] == '\''))))
+      q += '\'';
     for (char c : s) q += c == '"' ? std::string("\"\"") : std::string(1, c);
     return q + "\"";
   };
   std::string text;
   if (format == "csv")
     text = "item_id,version,reviewer,round,verdict,categories,note,source,decided_at,uid,content_sha256,override_checks,"
-           "retracted_at\n";
+           "retracted_at,audit\n";
   for (const auto& d : ds) {
     if (format == "csv") {
       std::string cats;
       for (const auto& c : d.categories) cats += (cats.empty() ? "" : ";") + c;
       text += csv(d.item_id) + "," + std::to_string(d.version_no) + "," + csv(d.reviewer) + "," +
               std::to_string(d.round) + "," + d.verdict + "," + csv(cats) + "," + csv(d.note) + "," + d.source + "," +
-              d.decided_at + "," + d.uid + "," + d.content_sha256 + "," + csv(d.override_checks) + "," + d.retracted_at +
-              "\n";
+              d.decided_at + "," + d.uid + "," + d.content_sha256 + "," + csv(d.override_checks) + "," + d.retracted_at + "," +
+              (d.audit ? "true" : "false") + "\n";
     } else {
       nlohmann::ordered_json j = {{"item_id", d.item_id},       {"version", d.version_no},
                                   {"reviewer", d.reviewer},     {"round", d.round},
@@ -244,6 +326,7 @@ std::string decisions_text(const std::vector<Decision>& ds, const std::string& f
                                   {"content_sha256", d.content_sha256}};
       if (!d.override_checks.empty()) j["override_checks"] = d.override_checks;
       if (!d.retracted_at.empty()) j["retracted_at"] = d.retracted_at;
+      if (d.audit) j["audit"] = true;
       text += j.dump() + "\n";
     }
   }

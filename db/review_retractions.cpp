@@ -41,7 +41,19 @@ Retraction retract_decision(Connection& c, const std::string& uid, const std::st
 }
 
 bool append_retraction(Connection& c, const Retraction& r) {
-  Statement ins(c, "INSERT OR IGNORE INTO decision_retractions(decision_uid, item_id, reviewer, retracted_at, source) "
+  // Whoever brings the retraction (the window, an import, a merge), it must be the decision's own
+  // reviewer undoing it on its own item, later than it was taken, and never an audit verdict.
+  Statement s(c, "SELECT item_id, reviewer, audit, decided_at FROM main.decisions WHERE uid = ?");
+  s.bind(1, r.decision_uid);
+  if (!s.step()) throw ReviewError("a retraction names decision " + r.decision_uid + ", which is not stored");
+  const std::string what = "the retraction of decision " + r.decision_uid.substr(0, 12) + " (" + s.text(1) + " on '" +
+                           s.text(0) + "')";
+  if (s.integer(2) != 0) throw ReviewError(what + ": audit decisions are never retracted");
+  if (s.text(1) != r.reviewer) throw ReviewError(what + ": only " + s.text(1) + " may retract it, not " + r.reviewer);
+  if (s.text(0) != r.item_id) throw ReviewError(what + ": it names item '" + r.item_id + "' instead");
+  if (r.retracted_at < s.text(3))
+    throw ReviewError(what + ": retracted at " + r.retracted_at + ", before it was decided (" + s.text(3) + ")");
+  Statement ins(c, "INSERT OR IGNORE INTO main.decision_retractions(decision_uid, item_id, reviewer, retracted_at, source) "
                    "VALUES(?, ?, ?, ?, ?)");
   ins.bind(1, r.decision_uid).bind(2, r.item_id).bind(3, r.reviewer).bind(4, r.retracted_at).bind(5, r.source).run();
   return c.changes() > 0;

@@ -24,7 +24,8 @@ struct Retraction {
 Retraction retract_decision(Connection& c, const std::string& uid, const std::string& reviewer,
                             const std::string& source = "window");
 // Appends the retraction of a stored decision inside the caller's transaction, unless it has
-// one; true when it was added. The caller has checked who may retract it.
+// one; true when it was added. Throws ReviewError unless it is the decision's own reviewer on
+// the decision's item, not an audit decision, and not before the decision was taken.
 bool append_retraction(Connection& c, const Retraction& r);
 // The retractions of an item's decisions ("" = every item), oldest first.
 std::vector<Retraction> retractions(Connection& c, const std::string& item_id = "");

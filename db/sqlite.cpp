@@ -3,6 +3,7 @@
 #include <unistd.h>
 
 #include <cctype>
+#include <cstdio>
 
 #include <chrono>
 #include <thread>
@@ -179,6 +180,46 @@ std::string now_utc(Connection& c) {
   Statement s(c, "SELECT strftime('%Y-%m-%dT%H:%M:%fZ', 'now')");
   s.step();
   return s.text(0);
+}
+
+std::optional<std::string> canonical_utc(std::string_view t, std::string* why) {
+  auto fail = [&](const std::string& m) -> std::optional<std::string> {
+    if (why) *why = m;
+    return std::nullopt;
+  };
+  auto digits = [&](size_t at, size_t n, int& out) {
+    if (at + n > t.size()) return false;
+    out = 0;
+    for (size_t i = at; i < at + n; ++i) {
+      if (t[i] < '0' || t[i] > '9') return false;
+      out = out * 10 + (t[i] - '0');
+    }
+    return true;
+  };
+  const std::string expected = "expected an RFC 3339 UTC time such as 2026-12-17T21:50:03Z";
+  int y = 0, mo = 0, d = 0, h = 0, mi = 0, sec = 0;
+  if (!digits(0, 4, y) || t.size() < 20 || t[4] != '-' || !digits(5, 2, mo) || t[7] != '-' || !digits(8, 2, d) ||
+      t[10] != 'T' || !digits(11, 2, h) || t[13] != ':' || !digits(14, 2, mi) || t[16] != ':' || !digits(17, 2, sec))
+    return fail(expected);
+  const bool leap = (y % 4 == 0 && y % 100 != 0) || y % 400 == 0;
+  const int month_days[] = {31, leap ? 29 : 28, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31};
+  if (y < 1 || mo < 1 || mo > 12 || d < 1 || d > month_days[mo - 1]) return fail("no such date; " + expected);
+  if (h > 23 || mi > 59 || sec > 59) return fail("no such time of day; " + expected);
+  size_t i = 19;
+  std::string millis = "000";
+  if (i < t.size() && t[i] == '.') {
+    size_t j = ++i;
+    while (j < t.size() && t[j] >= '0' && t[j] <= '9') ++j;
+    if (j == i) return fail(expected);
+    for (size_t k = 0; k < 3 && i + k < j; ++k) millis[k] = t[i + k];
+    i = j;
+  }
+  const std::string_view zone = t.substr(i);
+  if (zone != "Z" && zone != "+00:00" && zone != "-00:00")
+    return fail("not UTC (ends in '" + std::string(zone) + "', expected Z or +00:00); " + expected);
+  char out[64];
+  std::snprintf(out, sizeof out, "%04d-%02d-%02dT%02d:%02d:%02d.%sZ", y, mo, d, h, mi, sec, millis.c_str());
+  return std::string(out);
 }
 
 }  // namespace covlm::db

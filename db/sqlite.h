@@ -115,6 +115,10 @@ class ResetGuard {
 // SQLite's clock as ISO 8601 UTC with milliseconds ("2026-12-17T21:50:03.123Z"): the one format
 // every stored time uses.
 std::string now_utc(Connection& c);
+// An RFC 3339 time in UTC ("2026-12-17T21:50:03Z", "2026-12-17T21:50:03.1234+00:00") in now_utc's
+// form, or nullopt with `why` saying what is wrong: a calendar date (leap years included), hours
+// 00-23, minutes and seconds 00-59, and Z or +00:00 (a local offset is refused, not converted).
+std::optional<std::string> canonical_utc(std::string_view text, std::string* why = nullptr);
 
 // BEGIN IMMEDIATE ... COMMIT; rolls back unless commit() was called.
 class Transaction {

@@ -185,6 +185,7 @@ void WorkDb::migrate() {
   if (v < 5) migrate_review_v5(c);
   if (v < 6) migrate_objects_v6(c);
   if (v < 7) migrate_review_v7(c);
+  if (v < 8) migrate_review_v8(c);
   c.set_user_version(kSchemaVersion);
   tx.commit();
 }

@@ -289,6 +289,8 @@ TEST(ReviewCli, MarkImportStatusExportAndRegenerate) {
   EXPECT_EQ(lines, 3);
 
   out = run("review regenerate --drafter offline" + db, &rc);
+  EXPECT_NE(rc, 0);  // who asks is recorded: --reviewer is required
+  out = run("review regenerate --drafter offline --reviewer carol" + db, &rc);
   EXPECT_EQ(rc, 0) << out;
   WorkDb w(p);
   const auto v2 = current_version(w.conn(), l2);

@@ -263,6 +263,10 @@ TEST(ReviewIntegrity, MergeKeepsConflictingCorrectionsAsTheirOwnVersions) {
   record_decision(c, mark(y, "dana", Verdict::Pass));
 
   const MergeReport r = merge_decisions(c, copy.string());
+  // The copy's correction comes in unchecked; its checks run here (as `review merge` does).
+  ASSERT_EQ(r.to_check.size(), 1u);
+  EXPECT_EQ(item_version(c, x, 3)->draft_status, "unchecked");
+  for (const auto& [item, no] : r.to_check) EXPECT_TRUE(review::recheck_version(w, item, no).checked);
   EXPECT_EQ(r.appended, 2);
   EXPECT_EQ(r.corrections_appended, 1);
   EXPECT_EQ(r.renumbered, 1);

@@ -84,6 +84,26 @@ std::vector<Failure> check_schema(const DraftText& d) {
   return out;
 }
 
+namespace {
+void collect_long(const nlohmann::json& v, const std::string& path, size_t limit, std::vector<Failure>& out) {
+  if (v.is_string()) {
+    if (const size_t n = utf8_length(v.get_ref<const std::string&>()); n > limit)
+      out.push_back({Check::Schema, "field '" + path + "': " + std::to_string(n) + " characters, the limit is " +
+                                        std::to_string(limit) + " (rules limits.text_field_max_chars)"});
+  } else if (v.is_object()) {
+    for (const auto& [k, e] : v.items()) collect_long(e, path.empty() ? k : path + "." + k, limit, out);
+  } else if (v.is_array()) {
+    for (size_t i = 0; i < v.size(); ++i) collect_long(v[i], path + "[" + std::to_string(i) + "]", limit, out);
+  }
+}
+}  // namespace
+
+std::vector<Failure> check_lengths(const nlohmann::json& annotation, const FieldLimits& limits) {
+  std::vector<Failure> out;
+  collect_long(annotation, "", limits.text_field_max_chars, out);
+  return out;
+}
+
 std::vector<Failure> check_direction(const DraftText& d, const ObjectTable& objects) {
   // Direction words and the bin parts they claim.
   static const std::vector<std::pair<std::string, std::string>> kWords = {

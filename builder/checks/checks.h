@@ -55,6 +55,8 @@ std::vector<Failure> check_target_separation(const DraftText& d, const Rules& ru
 // No future-target leak: forbidden phrases and serialized coordinate lists.
 std::vector<Failure> check_future_exclusion(const DraftText& d, const Rules& rules);
 std::vector<Failure> check_schema(const DraftText& d);
+// Every string of the stored annotation within the rules' text limit (schema failures).
+std::vector<Failure> check_lengths(const nlohmann::json& annotation, const FieldLimits& limits);
 
 // All five, in table order.
 std::vector<Failure> run_checks(const DraftText& d, const ObjectTable& objects, const Rules& rules);

@@ -17,6 +17,7 @@ std::vector<std::string> messages(const std::vector<checks::Failure>& failures) 
 CheckOutcome schema(const CheckInput& in) {
   std::vector<std::string> f = in.schema_problems;
   for (auto& m : messages(checks::check_schema(in.text))) f.push_back(std::move(m));
+  for (auto& m : messages(checks::check_lengths(in.annotation, in.rules.limits))) f.push_back(std::move(m));
   return {true, f};
 }
 CheckOutcome direction(const CheckInput& in) { return {true, messages(checks::check_direction(in.text, in.ctx.table))}; }

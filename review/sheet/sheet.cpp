@@ -37,13 +37,15 @@ ImVec4 to_vec4(ImU32 c) { return ImGui::ColorConvertU32ToFloat4(c); }
 
 void push_font(ImFont* font) { ImGui::PushFont(font ? font : ImGui::GetFont()); }
 
-void text_coloured(ImU32 colour, const std::string& s) {
+void text_coloured(ImU32 colour, const std::string& text) {
+  const std::string s = sheet_text(text);
   ImGui::PushStyleColor(ImGuiCol_Text, to_vec4(colour));
   ImGui::TextUnformatted(s.c_str(), s.c_str() + s.size());
   ImGui::PopStyleColor();
 }
 
-void text_wrapped(const std::string& s) {
+void text_wrapped(const std::string& text) {
+  const std::string s = sheet_text(text);
   ImGui::PushTextWrapPos(0.0f);  // the window's (or table column's) right edge
   ImGui::TextUnformatted(s.c_str(), s.c_str() + s.size());
   ImGui::PopTextWrapPos();
@@ -300,7 +302,7 @@ void draw_text_panel(const SheetData& d, const SheetTextures& t, const SheetRect
       // Struck through: still on record, no longer counted.
       const ImVec2 lo = ImGui::GetItemRectMin(), hi = ImGui::GetItemRectMax();
       const float y = std::floor(lo.y + ImGui::GetTextLineHeight() / 2) + 0.5f;
-      ImGui::GetWindowDrawList()->AddLine(ImVec2(lo.x, y), ImVec2(std::min(hi.x, lo.x + ImGui::CalcTextSize(h.text.c_str()).x), y), kMuted);
+      ImGui::GetWindowDrawList()->AddLine(ImVec2(lo.x, y), ImVec2(std::min(hi.x, lo.x + ImGui::CalcTextSize(sheet_text(h.text).c_str()).x), y), kMuted);
     }
   }
   measured = content_height();
@@ -433,6 +435,19 @@ void draw_details_panel(const SheetData& d, const SheetTextures& t, const SheetR
 }
 
 }  // namespace
+
+std::string sheet_text(const std::string& s, size_t max_chars) {
+  size_t chars = 0, cut = s.size();
+  for (size_t i = 0; i < s.size(); ++i) {
+    if ((static_cast<unsigned char>(s[i]) & 0xC0) == 0x80) continue;
+    if (chars == max_chars) cut = i;
+    ++chars;
+  }
+  if (chars <= max_chars) return s;
+  std::string n = std::to_string(chars - max_chars);
+  for (int at = static_cast<int>(n.size()) - 3; at > 0; at -= 3) n.insert(static_cast<size_t>(at), ",");
+  return s.substr(0, cut) + " \u2026 [" + n + " more characters not shown]";
+}
 
 const char* box_source_name(BoxSource s) {
   switch (s) {

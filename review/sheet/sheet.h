@@ -155,6 +155,13 @@ void apply_sheet_style(ImGuiStyle& style);
 // the DejaVu files are absent.
 ImFont* add_sheet_fonts(ImFontAtlas& atlas);
 
+// Text longer than this is cut for display (a sheet or window draws each text in one call, and
+// a call's vertices must stay within Dear ImGui's 16-bit indices: 4 per character).
+inline constexpr size_t kSheetTextMaxChars = 4000;
+// `s` when it has at most max_chars characters, else its first max_chars characters and a
+// marker saying how many more there are ("… [123,456 more characters not shown]").
+std::string sheet_text(const std::string& s, size_t max_chars = kSheetTextMaxChars);
+
 // Draws the sheet into the current ImGui frame as one undecorated window covering (0,0)-size.
 // `measured` (optional) receives the content heights of the text and details panels.
 void draw_sheet(const SheetData& data, const SheetTextures& textures, ImVec2 size,

@@ -26,8 +26,18 @@ struct CorrectionResult {
 CorrectionResult run_checks(db::WorkDb& db, const std::string& item_id, const std::string& content_json,
                             const FrameContext* context = nullptr);
 
+// Why `content_json` cannot be saved as the item's correction (empty: it can): not a JSON object,
+// a key given twice, a string over the rules' limit, or a rule-owned field (question, options,
+// template_id, answer_source, rule_answer, the ids; the answer of a rule-computed L3 item)
+// different from the current version's. Each line names the field.
+std::vector<std::string> correction_problems(db::WorkDb& db, const std::string& item_id, const std::string& content_json);
+
+// Runs every check on a stored version and stores the results with it (a merge brings versions
+// in unchecked). r.error says why the checks could not run; the version then stays unchecked.
+CorrectionResult recheck_version(db::WorkDb& db, const std::string& item_id, int version_no);
+
 // `context` is the item's frame, when the caller has it loaded; null loads it. Throws
-// db::ReviewError for bad input (nothing stored then).
+// db::ReviewError for bad input, naming each problem of correction_problems (nothing stored).
 CorrectionResult save_correction(db::WorkDb& db, const std::string& item_id, const std::string& reviewer,
                                  const std::string& content_json, const std::string& note,
                                  const FrameContext* context = nullptr);

@@ -13,6 +13,8 @@
 #include <imgui.h>
 #include <nlohmann/json.hpp>
 
+#include "builder/paths.h"
+#include "builder/rules.h"
 #include "db/audit_db.h"
 #include "db/drafts_db.h"
 #include "db/review_db.h"
@@ -176,7 +178,7 @@ std::vector<Case> cases() {
   const std::string today = s.alice_pass.decided_at;
   return {
       {"bob retracts alice's pass through a row naming her uid",
-       [&] {
+       [=] {
          json j = exported(s.alice_pass);
          j["reviewer"] = "bob";
          j["item_id"] = s.l2b;
@@ -187,7 +189,7 @@ std::vector<Case> cases() {
        },
        "field 'uid':"},
       {"a forged row reuses alice's uid",
-       [&] {
+       [=] {
          json j = exported(s.alice_pass);
          j["verdict"] = "reject";
          j["categories"] = {"1"};
@@ -195,91 +197,91 @@ std::vector<Case> cases() {
        },
        "is not this decision's"},
       {"a retraction of an audit decision (db path)",
-       [&] {
+       [=] {
          return attempt([&](WorkDb& w) {
            append_retraction(w.conn(), {s.alice_audit.uid, s.l3, "alice", today, "import"});
          });
        },
        "audit decisions are never retracted"},
       {"a retraction by another reviewer (db path)",
-       [&] {
+       [=] {
          return attempt(
              [&](WorkDb& w) { append_retraction(w.conn(), {s.alice_pass.uid, s.l2, "bob", today, "import"}); });
        },
        "only alice may retract it, not bob"},
       {"a retraction naming another item (db path)",
-       [&] {
+       [=] {
          return attempt(
              [&](WorkDb& w) { append_retraction(w.conn(), {s.alice_pass.uid, s.l2b, "alice", today, "import"}); });
        },
        "it names item"},
       {"an audit row imported with retracted_at",
-       [&] {
+       [=] {
          json j = exported(s.alice_audit);
          j["retracted_at"] = today;
          return import_text("audit-retract.jsonl", row(j), true);
        },
        "are never retracted"},
       {"retracted_at before decided_at",
-       [&] {
+       [=] {
          return import_text("retract-early.jsonl",
                             row({{"item_id", s.l2b}, {"verdict", "pass"}, {"decided_at", today},
                                  {"retracted_at", "2020-01-01T00:00:00Z"}}));
        },
        "is before the decision"},
       {"retracted_at of \"garbage\"",
-       [&] {
+       [=] {
          return import_text("retract-garbage.jsonl", row({{"item_id", s.l2b}, {"verdict", "pass"},
                                                           {"decided_at", today}, {"retracted_at", "garbage"}}));
        },
        "field 'retracted_at': 'garbage'"},
       {"decided_at 0000-01-01",
-       [&] {
+       [=] {
          return import_text("year0.jsonl",
                             row({{"item_id", s.l2}, {"verdict", "reject"}, {"categories", "1"},
                                  {"decided_at", "0000-01-01T00:00:00Z"}}));
        },
        "no such date"},
       {"decided_at before the version was written (a 2020 row on today's text)",
-       [&] {
+       [=] {
          return import_text("stale.jsonl", row({{"item_id", s.l4}, {"verdict", "reject"}, {"categories", "1"},
                                                 {"decided_at", "2020-06-01T00:00:00Z"}}));
        },
        "is before version 2 of"},
       {"decided_at in the future",
-       [&] {
+       [=] {
          return import_text("future.jsonl",
                             row({{"item_id", s.l2}, {"verdict", "pass"}, {"decided_at", "2999-01-01T00:00:00Z"}}));
        },
        "is in the future"},
       {"decided_at \"not a date\"",
-       [&] {
+       [=] {
          return import_text("nodate.jsonl", row({{"item_id", s.l2}, {"verdict", "pass"}, {"decided_at", "not a date"}}));
        },
        "expected an RFC 3339 UTC time"},
       {"decided_at 2025-02-30T25:61:61Z",
-       [&] {
+       [=] {
          return import_text("feb30.jsonl",
                             row({{"item_id", s.l2}, {"verdict", "pass"}, {"decided_at", "2025-02-30T25:61:61Z"}}));
        },
        "no such date"},
       {"decided_at 12345",
-       [&] { return import_text("number.jsonl", row({{"item_id", s.l2}, {"verdict", "pass"}, {"decided_at", 12345}})); },
+       [=] { return import_text("number.jsonl", row({{"item_id", s.l2}, {"verdict", "pass"}, {"decided_at", 12345}})); },
        "expected an RFC 3339 UTC time"},
       {"decided_at with a local offset",
-       [&] {
+       [=] {
          return import_text("offset.jsonl", row({{"item_id", s.l2}, {"verdict", "pass"},
                                                  {"decided_at", "2026-01-01T10:00:00+02:00"}}));
        },
        "not UTC"},
       {"uid \"x\"",
-       [&] {
+       [=] {
          return import_text("uid-x.jsonl",
                             row({{"item_id", s.l2b}, {"verdict", "pass"}, {"decided_at", today}, {"uid", "x"}}));
        },
        "field 'uid': x is not this decision's"},
       {"--override-checks \" \" on a failing version",
-       [&] {
+       [=] {
          return attempt([&](WorkDb& w) {
            DecisionInput d = mark(s.l4, "bob", Verdict::Pass);
            d.override_checks = " ";
@@ -288,47 +290,47 @@ std::vector<Case> cases() {
        },
        "a pass needs --override-checks"},
       {"a 100,000-character note",
-       [&] {
+       [=] {
          return import_text("long-note.jsonl", row({{"item_id", s.l2b}, {"verdict", "pass"}, {"note", std::string(100000, 'n')}}));
        },
        "100000 characters, the limit is 2000"},
       {"a CSV with a duplicate verdict column",
-       [&] { return import_text("dup.csv", "item_id,verdict,verdict\n" + s.l2b + ",reject,pass\n"); },
+       [=] { return import_text("dup.csv", "item_id,verdict,verdict\n" + s.l2b + ",reject,pass\n"); },
        "dup.csv:1: header: column 'verdict' appears twice"},
       {"a CSV with an unterminated quote",
-       [&] { return import_text("open.csv", "item_id,verdict,note\n" + s.l2b + ",pass,\"never closed\n"); },
+       [=] { return import_text("open.csv", "item_id,verdict,note\n" + s.l2b + ",pass,\"never closed\n"); },
        "open.csv:2: a quoted field is never closed"},
       {"a CSV field ab\"cd",
-       [&] { return import_text("stray.csv", "item_id,verdict,note\n" + s.l2b + ",pass,ab\"cd\n"); },
+       [=] { return import_text("stray.csv", "item_id,verdict,note\n" + s.l2b + ",pass,ab\"cd\n"); },
        "stray.csv:2: a quote inside an unquoted field"},
       {"an empty CSV",
-       [&] { return import_text("empty.csv", ""); },
+       [=] { return import_text("empty.csv", ""); },
        "empty.csv:1: empty file"},
       {"a CSV with a header and no rows",
-       [&] { return import_text("header.csv", "item_id,verdict\n"); },
+       [=] { return import_text("header.csv", "item_id,verdict\n"); },
        "a header row and no decisions"},
       {"an unknown CSV column",
-       [&] { return import_text("typo.csv", "item_id,verdcit\n" + s.l2b + ",pass\n"); },
+       [=] { return import_text("typo.csv", "item_id,verdcit\n" + s.l2b + ",pass\n"); },
        "unknown column 'verdcit'"},
       {"invalid UTF-8 in a CSV note",
-       [&] { return import_text("latin1.csv", "item_id,verdict,note\n" + s.l2b + ",pass,caf\xE9\n"); },
+       [=] { return import_text("latin1.csv", "item_id,verdict,note\n" + s.l2b + ",pass,caf\xE9\n"); },
        "latin1.csv:2: field 'note': not valid UTF-8"},
       {"invalid UTF-8 in a JSONL row",
-       [&] { return import_text("latin1.jsonl", "{\"item_id\":\"" + s.l2b + "\",\"verdict\":\"pass\",\"note\":\"caf\xE9\"}\n"); },
+       [=] { return import_text("latin1.jsonl", "{\"item_id\":\"" + s.l2b + "\",\"verdict\":\"pass\",\"note\":\"caf\xE9\"}\n"); },
        "latin1.jsonl:1: not valid UTF-8"},
       {"a JSONL row with a key given twice",
-       [&] { return import_text("dupkey.jsonl", "{\"item_id\":\"" + s.l2b + "\",\"verdict\":\"reject\",\"verdict\":\"pass\"}\n"); },
+       [=] { return import_text("dupkey.jsonl", "{\"item_id\":\"" + s.l2b + "\",\"verdict\":\"reject\",\"verdict\":\"pass\"}\n"); },
        "dupkey.jsonl:1: field 'verdict' appears twice"},
       {"an empty JSONL file",
-       [&] { return import_text("empty.jsonl", "\n"); },
+       [=] { return import_text("empty.jsonl", "\n"); },
        "empty.jsonl:1: empty file"},
       {"a second audit verdict by the same auditor",
-       [&] {
+       [=] {
          return import_text("audit-again.jsonl", row({{"item_id", s.l3}, {"verdict", "reject"}, {"categories", "2"}}), true);
        },
        "alice already gave an audit verdict on"},
       {"an adjudicator auditing the item she adjudicated",
-       [&] {
+       [=] {
          return attempt([&](WorkDb& w) {
            DecisionInput d = mark(items(w.conn(), "L3").at(1).item_id, "carol", Verdict::Pass);
            d.audit = true;
@@ -337,7 +339,7 @@ std::vector<Case> cases() {
        },
        "carol adjudicated"},
       {"a correction rewriting an L3 question",
-       [&] {
+       [=] {
          return attempt([&](WorkDb& w) {
            json j = json::parse(current_version(w.conn(), s.l3)->content_json);
            j["question"] = "Is the sky blue?";
@@ -346,7 +348,7 @@ std::vector<Case> cases() {
        },
        "field 'question' is computed by the rules"},
       {"a correction changing template_id and answer_source",
-       [&] {
+       [=] {
          return attempt([&](WorkDb& w) {
            json j = json::parse(current_version(w.conn(), s.l3)->content_json);
            j["answer_source"] = "reviewer";
@@ -355,7 +357,7 @@ std::vector<Case> cases() {
        },
        "field 'answer_source' is computed by the rules"},
       {"a correction with a key given twice",
-       [&] {
+       [=] {
          return attempt([&](WorkDb& w) {
            std::string text = current_version(w.conn(), s.l3)->content_json;
            text.insert(1, "\"reason\":\"first\",");
@@ -364,7 +366,7 @@ std::vector<Case> cases() {
        },
        "field 'reason' is given twice"},
       {"a correction with a 20,000-character field",
-       [&] {
+       [=] {
          return attempt([&](WorkDb& w) {
            json j = json::parse(current_version(w.conn(), s.l3)->content_json);
            j["reason"] = std::string(20000, 'r');
@@ -373,17 +375,17 @@ std::vector<Case> cases() {
        },
        "field 'reason': 20000 characters, the limit is 4000"},
       {"merge of a copy whose decision uid was edited",
-       [&] { return merge_edited("m-uid", sql("UPDATE decisions SET note = 'edited' WHERE reviewer = 'alice' AND audit = 0")); },
+       [=] { return merge_edited("m-uid", sql("UPDATE decisions SET note = 'edited' WHERE reviewer = 'alice' AND audit = 0")); },
        "its uid is not its content's"},
       {"merge of a copy where bob retracts alice's pass",
-       [&] {
+       [=] {
          return merge_edited("m-retract", sql("INSERT INTO decision_retractions(decision_uid, item_id, reviewer, "
                                               "retracted_at, source) SELECT uid, item_id, 'bob', '" + today +
                                               "', 'window' FROM decisions WHERE reviewer = 'alice' AND audit = 0"));
        },
        "only alice may retract it, not bob"},
       {"merge of an audit decision on an item in no sample",
-       [&] {
+       [=] {
          // Written into the copy as the toolkit would have, had the item been sampled there.
          return merge_edited("m-audit", [&](Connection& c) {
            Decision d = s.alice_pass;
@@ -398,7 +400,7 @@ std::vector<Case> cases() {
        },
        "an audit decision on an item in no audit sample"},
       {"merge of a copy with a near-duplicate reviewer name",
-       [&] {
+       [=] {
          return merge_edited("m-name", [&](Connection& c) {
            register_reviewer(c, "alicee", /*allow_similar=*/true);
            record_decision(c, mark(s.l2b, "alicee", Verdict::Pass));
@@ -406,10 +408,10 @@ std::vector<Case> cases() {
        },
        "is close to the registered 'alice'"},
       {"merge of a copy built from other source data",
-       [&] { return merge_edited("m-tree", sql("UPDATE stage_progress SET digest = 'other' WHERE stage = 'keyframes'")); },
+       [=] { return merge_edited("m-tree", sql("UPDATE stage_progress SET digest = 'other' WHERE stage = 'keyframes'")); },
        "was built from other source data"},
       {"merge of a copy built with other rules",
-       [&] { return merge_edited("m-rules", sql("UPDATE meta SET value = 'other' WHERE key = 'rules_sha256'")); },
+       [=] { return merge_edited("m-rules", sql("UPDATE meta SET value = 'other' WHERE key = 'rules_sha256'")); },
        "built with other rules or templates"},
   };
 }
@@ -459,10 +461,13 @@ TEST(ReviewAdversarial, DecisionTimeOrdersTheVerdictsAndReimportsAddNothing) {
   // A dated reject older than the pass arrives last: the pass is still the latest, and the two
   // records disagreeing is a conflict for alice to settle.
   const std::string pass_at = decisions(c, l2).back().decided_at;
-  Statement cs(c, "SELECT created_at FROM item_versions WHERE item_id = ? AND version_no = 1");
-  cs.bind(1, l2);
-  ASSERT_TRUE(cs.step());
-  const std::string created = cs.text(0);
+  std::string created;
+  {
+    Statement cs(c, "SELECT created_at FROM item_versions WHERE item_id = ? AND version_no = 1");
+    cs.bind(1, l2);
+    ASSERT_TRUE(cs.step());
+    created = cs.text(0);
+  }
   const fs::path jsonl = p.parent_path() / "old.jsonl";
   std::ofstream(jsonl) << json{{"item_id", l2}, {"verdict", "reject"}, {"categories", "2"}, {"decided_at", created}}.dump()
                        << "\n";
@@ -625,6 +630,35 @@ TEST(ReviewAdversarial, MergeRechecksTheCopysVersionsAndRefusesWhatIsNotAWorkDat
   EXPECT_EQ(st->version_no, 2);
   EXPECT_EQ(st->draft_status, "failed_checks");  // checked here, not taken from the copy
   EXPECT_EQ(st->status, "pending");              // a pass without an override lets nothing out
+}
+
+TEST(ReviewAdversarial, FieldLimitsComeFromTheRulesFile) {
+  const fs::path dir = testing::temp_dir("limits-rules");
+  auto slurp = [](const fs::path& p) {
+    std::ifstream in(p);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return json::parse(ss.str());
+  };
+  for (const char* name : {"rules-v2.json", "rules-v3.json"}) {
+    const Rules r = load_rules(templates_dir() / name);
+    EXPECT_EQ(r.limits.text_field_max_chars, 4000u) << name;
+    EXPECT_EQ(r.limits.note_max_chars, 2000u) << name;
+    json j = slurp(templates_dir() / name);
+    j.erase("limits");
+    std::ofstream(dir / name) << j.dump();
+    try {
+      load_rules(dir / name);
+      ADD_FAILURE() << name << " without limits loaded";
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find("field 'limits': missing"), std::string::npos) << e.what();
+    }
+  }
+  EXPECT_EQ(load_rules(templates_dir() / "rules-v1.json").limits.note_max_chars, FieldLimits{}.note_max_chars);
+  json v1 = slurp(templates_dir() / "rules-v1.json");
+  v1["limits"] = {{"text_field_max_chars", 10}, {"note_max_chars", 10}};
+  std::ofstream(dir / "v1.json") << v1.dump();
+  EXPECT_THROW(load_rules(dir / "v1.json"), std::runtime_error);
 }
 
 TEST(ReviewAdversarial, CheckoutLeavesNoFileWhenItFails) {

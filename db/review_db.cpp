@@ -1078,12 +1078,17 @@ MergeReport merge_decisions(Connection& into, const std::string& other_path) {
     while (s.step()) theirs.push_back(read_decision(s));
   }
   for (auto& d : theirs) {
+    const std::string what = "decision " + d.uid.substr(0, 12) + " (" + d.reviewer + ", " + d.verdict + ") on " +
+                             d.item_id + " version " + std::to_string(d.version_no) + " in " + other_path;
+    // First: an edited row must not hide behind the uid of the decision it was made from.
+    if (decision_uid(d) != d.uid) {
+      rep.refused.push_back(what + ": its uid is not its content's (edited in the copy)");
+      continue;
+    }
     if (uid_stored(into, d.uid)) {
       ++rep.already_present;
       continue;
     }
-    const std::string what = "decision " + d.uid.substr(0, 12) + " (" + d.reviewer + ", " + d.verdict + ") on " +
-                             d.item_id + " version " + std::to_string(d.version_no) + " in " + other_path;
     const auto item = vmap.find(d.item_id);
     const auto v = item == vmap.end() ? decltype(item->second)::const_iterator() : item->second.find(d.version_no);
     if (item == vmap.end() || v == item->second.end()) {
@@ -1094,10 +1099,6 @@ MergeReport merge_decisions(Connection& into, const std::string& other_path) {
     if (d.content_sha256 != v->second.second) {
       rep.refused.push_back(what + ": it judged text with SHA-256 " + (d.content_sha256.empty() ? "(none)" : d.content_sha256) +
                             ", not that version's");
-      continue;
-    }
-    if (decision_uid(d) != d.uid) {
-      rep.refused.push_back(what + ": its uid is not its content's (edited in the copy)");
       continue;
     }
     if (std::string why; canonical_utc(d.decided_at, &why) != d.decided_at) {

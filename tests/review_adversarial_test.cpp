@@ -24,43 +24,24 @@
 #include "review/sheet/sheet.h"
 #include "review/window/correction.h"
 #include "tests/fixtures.h"
+#include "tests/review_helpers.h"
 
 namespace covlm::db {
 namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
-// The review-integrity suite's tree, so both share one build.
-synth::SynthOptions tree_options() {
-  synth::SynthOptions o;
-  o.seed = 5;
-  o.sequences = 2;
-  o.frames = 40;
-  o.images = synth::ImageMode::KeyFrames;
-  o.width = 640;
-  o.height = 360;
-  return o;
-}
-
+// The review-integrity suite's tree (one build for both).
 fs::path fresh_db(const std::string& name) {
-  return testing::drafted_work_db("review-integrity", tree_options(), "adversarial-" + name);
+  return testing::drafted_work_db("review-integrity", testing::review_integrity_tree_options(), "adversarial-" + name);
 }
 
-int64_t count(Connection& c, const std::string& sql) {
-  Statement s(c, sql);
-  s.step();
-  return s.int64(0);
-}
+int64_t count(Connection& c, const std::string& sql) { return testing::count_rows(c, sql); }
 
 std::string q(const fs::path& p) { return "'" + p.string() + "'"; }
 
 DecisionInput mark(const std::string& item, const std::string& reviewer, Verdict v, std::vector<std::string> cats = {}) {
-  DecisionInput d;
-  d.item_id = item;
-  d.reviewer = reviewer;
-  d.verdict = v;
-  d.categories = std::move(cats);
-  return d;
+  return testing::decision(item, reviewer, v, std::move(cats));
 }
 
 // The state every refusal is tried against: alice passed an L2 item, alice audited an L3 item

@@ -296,7 +296,9 @@ TEST(ReviewCli, MarkImportStatusExportAndRegenerate) {
   const auto v2 = current_version(w.conn(), l2);
   EXPECT_EQ(v2->version_no, 2);
   EXPECT_EQ(v2->origin, "regenerated");
-  EXPECT_EQ(item_status(w.conn(), l2)->status, "pending");
+  // The offline drafter writes the same text again, and a reject of that text still holds.
+  ASSERT_EQ(v2->content_json, item_version(w.conn(), l2, 1)->content_json);
+  EXPECT_EQ(item_status(w.conn(), l2)->status, "reject");
   EXPECT_EQ(item_status(w.conn(), l3)->version_no, 2);  // carol's reject of l3 regenerated too
   EXPECT_TRUE(open_regeneration_requests(w.conn()).empty());
 }

@@ -26,33 +26,18 @@
 #include "review/audit/audit_report.h"
 #include "review/window/correction.h"
 #include "tests/fixtures.h"
+#include "tests/review_helpers.h"
 
 namespace covlm::db {
 namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
-synth::SynthOptions tree_options() {
-  synth::SynthOptions o;
-  o.seed = 5;
-  o.sequences = 2;
-  o.frames = 40;
-  // The release draws its annotated views from the key frames' images.
-  o.images = synth::ImageMode::KeyFrames;
-  o.width = 640;
-  o.height = 360;
-  return o;
-}
-
 fs::path fresh_db(const std::string& name) {
-  return testing::drafted_work_db("review-integrity", tree_options(), "integrity-" + name);
+  return testing::drafted_work_db("review-integrity", testing::review_integrity_tree_options(), "integrity-" + name);
 }
 
-int64_t count(Connection& c, const std::string& sql) {
-  Statement s(c, sql);
-  s.step();
-  return s.int64(0);
-}
+int64_t count(Connection& c, const std::string& sql) { return testing::count_rows(c, sql); }
 
 std::string run(const std::string& args, int* rc, const std::string& prefix = "") {
   return testing::run_covlm(args, rc, prefix);
@@ -61,12 +46,7 @@ std::string run(const std::string& args, int* rc, const std::string& prefix = ""
 std::string q(const fs::path& p) { return "'" + p.string() + "'"; }
 
 DecisionInput mark(const std::string& item, const std::string& reviewer, Verdict v, std::vector<std::string> cats = {}) {
-  DecisionInput d;
-  d.item_id = item;
-  d.reviewer = reviewer;
-  d.verdict = v;
-  d.categories = std::move(cats);
-  return d;
+  return testing::decision(item, reviewer, v, std::move(cats));
 }
 
 std::string content_of(Connection& c, const std::string& item, int version) {

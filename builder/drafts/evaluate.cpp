@@ -7,6 +7,7 @@
 
 #include "builder/drafts/answer_checks.h"
 #include "builder/drafts/check_table.h"
+#include "builder/util/json_strict.h"
 #include "builder/util/utf8.h"
 
 namespace covlm::drafts {
@@ -51,6 +52,9 @@ std::optional<json> parse_object(const std::string& content, const LayerPrompt& 
     problems.push_back("the answer is JSON but not an object");
     return std::nullopt;
   }
+  // A plain parse keeps the last of two values of one key; which one the model meant is unknown.
+  if (const std::string dup = duplicate_json_key(strip_fence(content)); !dup.empty())
+    problems.push_back("field '" + dup + "' is given twice");
   for (const auto& f : lp.required)
     if (!j.contains(f)) problems.push_back("missing field '" + f + "'");
   for (auto& p : type_problems(j, lp.required)) problems.push_back(std::move(p));

@@ -207,7 +207,6 @@ TEST(AuditWorkflow, ReportOnScriptedDecisions) {
 
   // a = 30 both pass; b = 3 alice pass, bob reject; c = 2 alice reject, bob pass; d = 5 both reject.
   std::vector<db::DecisionInput> script;
-  script.push_back(audit_decision(ids[0], "alice", Verdict::Reject, {"other"}));  // superseded below
   for (int i = 0; i < 30; ++i) {
     script.push_back(audit_decision(ids[i], "alice", Verdict::Pass));
     script.push_back(audit_decision(ids[i], "bob", Verdict::Pass));
@@ -226,6 +225,9 @@ TEST(AuditWorkflow, ReportOnScriptedDecisions) {
     script.push_back(audit_decision(ids[i], "bob", Verdict::Reject, {"decision_reasoning"}));
   }
   db::record_decisions(c, script);
+  // One blind verdict per auditor and item: a second one is refused, so the report cannot follow
+  // whatever an auditor decided last.
+  EXPECT_THROW(db::record_decision(c, audit_decision(ids[0], "alice", Verdict::Reject, {"other"})), db::ReviewError);
   // A main-review decision on a sampled item stays out of the audit.
   db::DecisionInput main_review;
   main_review.item_id = ids[1];

@@ -295,6 +295,12 @@ TEST(ReviewIntegrity, MergeKeepsConflictingCorrectionsAsTheirOwnVersions) {
     register_reviewer(cc.conn(), "carol");
     record_decision(cc.conn(), mark(first_item(cc.conn(), "L4"), "carol", Verdict::Pass));
     cc.conn().exec("UPDATE decisions SET content_sha256 = 'feed' WHERE reviewer = 'carol'");
+    // With the uid recomputed, as a careful forger would (else the uid check refuses it first).
+    for (const Decision& d : decisions(cc.conn()))
+      if (d.reviewer == "carol") {
+        Statement u(cc.conn(), "UPDATE decisions SET uid = ? WHERE uid = ?");
+        u.bind(1, decision_uid(d)).bind(2, d.uid).run();
+      }
   }
   const MergeReport tampered = merge_decisions(c, copy.string());
   EXPECT_EQ(tampered.appended, 0);

@@ -397,6 +397,17 @@ Rules load_rules(const std::filesystem::path& path) {
       r.fail("record_consistency.risk.low_min_distance_m", "expected at least high_max_distance_m");
     rules.record_consistency = rcr;
   }
+  if (j.contains("limits")) {
+    if (v1) r.fail("limits", "not a rules-v1 section (rules-v1 files take the default limits)");
+    const json& lim = r.at(j, "", "limits");
+    const int text = r.integer(lim, "limits", "text_field_max_chars");
+    const int note = r.integer(lim, "limits", "note_max_chars");
+    if (text < 1) r.fail("limits.text_field_max_chars", "expected a positive integer");
+    if (note < 1) r.fail("limits.note_max_chars", "expected a positive integer");
+    rules.limits = {static_cast<size_t>(text), static_cast<size_t>(note)};
+  } else if (!v1) {
+    r.fail("limits", "missing (required from rules-v2 on)");
+  }
   r.refuse_unread(j, "");
   return rules;
 }

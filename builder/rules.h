@@ -158,6 +158,13 @@ struct RecordConsistencyRules {
   double risk_low_min_distance_m = 60.0;
 };
 
+// How long a reviewed text may be (the "limits" section, required from rules-v2 on; rules-v1
+// files get these defaults). Counted in characters (UTF-8 code points).
+struct FieldLimits {
+  size_t text_field_max_chars = 4000;  // any string of an annotation: a draft, a correction
+  size_t note_max_chars = 2000;        // a decision's note and override note
+};
+
 struct Rules {
   int generation = 3;   // the version's number: 1, 2 or 3
   std::string version;  // "rules-v3", "rules-v2", "rules-v1"
@@ -173,6 +180,7 @@ struct Rules {
   L4Rules l4;
   // Present from rules-v2 on (required there); without it the record_consistency check is not run.
   std::optional<RecordConsistencyRules> record_consistency;
+  FieldLimits limits;
 };
 
 // The versions a rules file may name, oldest first.

@@ -195,6 +195,7 @@ void WorkDb::migrate() {
   if (v < 6) migrate_objects_v6(c);
   if (v < 7) migrate_review_v7(c);
   if (v < 8) c.exec(kSchemaV8);
+  if (v < 9) migrate_review_v9(c);
   c.set_user_version(kSchemaVersion);
   tx.commit();
 }

@@ -17,7 +17,7 @@
 
 namespace covlm::db {
 
-inline constexpr int kSchemaVersion = 8;
+inline constexpr int kSchemaVersion = 9;
 
 class WorkDb {
  public:

@@ -26,33 +26,18 @@
 #include "review/audit/audit_report.h"
 #include "review/window/correction.h"
 #include "tests/fixtures.h"
+#include "tests/review_helpers.h"
 
 namespace covlm::db {
 namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
-synth::SynthOptions tree_options() {
-  synth::SynthOptions o;
-  o.seed = 5;
-  o.sequences = 2;
-  o.frames = 40;
-  // The release draws its annotated views from the key frames' images.
-  o.images = synth::ImageMode::KeyFrames;
-  o.width = 640;
-  o.height = 360;
-  return o;
-}
-
 fs::path fresh_db(const std::string& name) {
-  return testing::drafted_work_db("review-integrity", tree_options(), "integrity-" + name);
+  return testing::drafted_work_db("review-integrity", testing::review_integrity_tree_options(), "integrity-" + name);
 }
 
-int64_t count(Connection& c, const std::string& sql) {
-  Statement s(c, sql);
-  s.step();
-  return s.int64(0);
-}
+int64_t count(Connection& c, const std::string& sql) { return testing::count_rows(c, sql); }
 
 std::string run(const std::string& args, int* rc, const std::string& prefix = "") {
   return testing::run_covlm(args, rc, prefix);
@@ -61,12 +46,7 @@ std::string run(const std::string& args, int* rc, const std::string& prefix = ""
 std::string q(const fs::path& p) { return "'" + p.string() + "'"; }
 
 DecisionInput mark(const std::string& item, const std::string& reviewer, Verdict v, std::vector<std::string> cats = {}) {
-  DecisionInput d;
-  d.item_id = item;
-  d.reviewer = reviewer;
-  d.verdict = v;
-  d.categories = std::move(cats);
-  return d;
+  return testing::decision(item, reviewer, v, std::move(cats));
 }
 
 std::string content_of(Connection& c, const std::string& item, int version) {
@@ -263,6 +243,10 @@ TEST(ReviewIntegrity, MergeKeepsConflictingCorrectionsAsTheirOwnVersions) {
   record_decision(c, mark(y, "dana", Verdict::Pass));
 
   const MergeReport r = merge_decisions(c, copy.string());
+  // The copy's correction comes in unchecked; its checks run here (as `review merge` does).
+  ASSERT_EQ(r.to_check.size(), 1u);
+  EXPECT_EQ(item_version(c, x, 3)->draft_status, "unchecked");
+  for (const auto& [item, no] : r.to_check) EXPECT_TRUE(review::recheck_version(w, item, no).checked);
   EXPECT_EQ(r.appended, 2);
   EXPECT_EQ(r.corrections_appended, 1);
   EXPECT_EQ(r.renumbered, 1);
@@ -311,6 +295,12 @@ TEST(ReviewIntegrity, MergeKeepsConflictingCorrectionsAsTheirOwnVersions) {
     register_reviewer(cc.conn(), "carol");
     record_decision(cc.conn(), mark(first_item(cc.conn(), "L4"), "carol", Verdict::Pass));
     cc.conn().exec("UPDATE decisions SET content_sha256 = 'feed' WHERE reviewer = 'carol'");
+    // With the uid recomputed, as a careful forger would (else the uid check refuses it first).
+    for (const Decision& d : decisions(cc.conn()))
+      if (d.reviewer == "carol") {
+        Statement u(cc.conn(), "UPDATE decisions SET uid = ? WHERE uid = ?");
+        u.bind(1, decision_uid(d)).bind(2, d.uid).run();
+      }
   }
   const MergeReport tampered = merge_decisions(c, copy.string());
   EXPECT_EQ(tampered.appended, 0);

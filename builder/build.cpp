@@ -16,7 +16,9 @@
 #include "builder/paths.h"
 #include "builder/rules.h"
 #include "builder/spd/reader.h"
+#include "builder/spd/summary.h"
 #include "builder/spd/transforms.h"
+#include "builder/spd/validate.h"
 #include "builder/split.h"
 #include "builder/util/parallel.h"
 #include "builder/util/sha256.h"
@@ -317,12 +319,18 @@ void run_rule_stages(const BuildOptions& o, BuildReport& report, bool& committed
   const TemplateSet templates = load_templates(o.templates_dir.empty() ? templates_dir() : o.templates_dir);
 
   auto t_read = Clock::now();
-  spd::ReadOptions ro;
+  spd::ReadOptions ro = o.read;
   ro.threads = o.threads;
   ro.check_media = false;
   const spd::Dataset ds = spd::read_dataset(o.spd_root, ro);
   report.read_seconds = since(t_read);
   for (const auto& p : ds.problems) report.problems.push_back(spd::to_string(p));
+  report.notes = ds.notes;
+  report.label_fixes = ds.label_fixes;
+  if (!ds.label_fixes.file.empty())
+    log(o.log, "label fixes %s: %zu entries, %zu applied, %zu not found\n",
+        spd::escape_control(ds.label_fixes.file).c_str(), ds.label_fixes.entries, ds.label_fixes.applied,
+        ds.label_fixes.not_found);
   if (!ds.problems.empty() && !o.allow_problems) {
     std::string msg = o.spd_root.string() + ": the reader found " + std::to_string(ds.problems.size()) +
                       " problem(s) (see covlm inspect; --allow-problems builds without the frames they concern):";
@@ -401,6 +409,12 @@ void run_rule_stages(const BuildOptions& o, BuildReport& report, bool& committed
     wdb.set_meta("reader_problems_allowed", o.allow_problems && !ds.problems.empty() ? "true" : "false");
     wdb.set_meta("reader_problem_list", quoted_json_list(report.problems));
     wdb.set_meta("excluded_pairs", quoted_json_list(report.excluded_pairs));
+    wdb.set_meta("reader_rotation_tolerance", std::to_string(ro.rotation_tolerance));
+    wdb.set_meta("reader_notes", spd::notes_json(ds).dump());
+    wdb.set_meta("label_fixes_file", ds.label_fixes.file);
+    wdb.set_meta("label_fixes_sha256", ds.label_fixes.sha256);
+    wdb.set_meta("label_fixes_applied", std::to_string(ds.label_fixes.applied));
+    wdb.set_meta("label_fixes_not_found", std::to_string(ds.label_fixes.not_found));
     meta_written = true;
   };
 

@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "builder/drafts/drafting.h"
+#include "builder/spd/reader.h"
 
 namespace covlm {
 
@@ -24,6 +25,9 @@ struct BuildOptions {
   std::filesystem::path rules_file;  // empty: templates/rules-v2.json (the default rules)
   std::filesystem::path templates_dir;  // empty: templates_dir()
   int threads = 0;                   // 0: hardware threads
+  // The reader's tolerances and label fixes, as `covlm inspect` takes them (threads and media
+  // checks are the build's own).
+  spd::ReadOptions read;
   bool allow_problems = false;       // build without the frames the reader reports problems for
   bool wait = false;                 // wait for another build of the same database instead of refusing
   FILE* log = stderr;                // progress and timings; nullptr for silence
@@ -41,6 +45,8 @@ struct BuildReport {
   double read_seconds = 0;
   std::vector<StageReport> stages;
   std::vector<std::string> problems;  // the reader's, when allowed
+  std::vector<spd::ReaderNote> notes; // what the reader handled by rule (docs/spd-reader.md)
+  spd::LabelFixReport label_fixes;    // what --label-fixes did
   // With problems allowed: the vehicle frame ids of the cooperative pairs left out because a
   // problem concerns the pair, its vehicle or its roadside frame (sorted; ids quoted as read).
   std::vector<std::string> excluded_pairs;

@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "builder/layers/layer.h"
+#include "builder/spd/reader.h"
 
 namespace covlm::cli {
 
@@ -55,5 +56,17 @@ inline CLI::Validator Finite(double lo, double hi) {
 
 // Worker threads: 0 (one per core) up to 1024.
 inline CLI::Validator Threads() { return Finite(0, 1024); }
+
+// The reader's tolerances and inputs, the same in `covlm inspect` and `covlm build`
+// (docs/spd-reader.md).
+inline void add_read_options(CLI::App& app, spd::ReadOptions& o) {
+  app.add_option("--rotation-tolerance", o.rotation_tolerance,
+                 "largest |R^T R - I| accepted in a rigid calibration rotation")
+      ->capture_default_str()
+      ->check(Finite(0, 1));
+  app.add_option("--label-fixes", o.label_fixes,
+                 "the official label fixes (UniV2X update_label_info.json), applied before anything else")
+      ->check(CLI::ExistingFile);
+}
 
 }  // namespace covlm::cli

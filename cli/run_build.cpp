@@ -45,6 +45,7 @@ int RunBuild(int argc, char** argv) {
       ->check(CLI::ExistingDirectory);
   app.add_option("--threads", o.threads, "worker threads (0: one per core); results do not depend on it")
       ->check(Threads());
+  add_read_options(app, o.read);
   app.add_flag("--allow-problems", o.allow_problems,
                "build without the frames the reader reports problems for (listed, and recorded in the database)");
   app.add_flag("--wait", o.wait, "wait for another build of the same work database to finish instead of refusing");

@@ -26,10 +26,7 @@ int RunInspect(int argc, char** argv) {
       ->check(CLI::ExistingDirectory);
   app.add_option("--threads", threads, "reader threads (0: one per hardware thread)")
       ->check(Threads());
-  app.add_option("--rotation-tolerance", options.rotation_tolerance,
-                 "largest |R^T R - I| accepted in a calibration rotation")
-      ->capture_default_str()
-      ->check(Finite(0, 1));
+  add_read_options(app, options);
   app.add_flag("--json", as_json, "print one JSON document {summary, problems, read_seconds}");
   try {
     app.parse(argc, argv);
@@ -52,6 +49,7 @@ int RunInspect(int argc, char** argv) {
     for (const auto& p : ds.problems)
       problems.push_back({{"file", p.file}, {"field", p.field}, {"message", p.message}});
     j["problems"] = std::move(problems);
+    j["handled"] = spd::notes_json(ds);
     j["read_seconds"] = seconds;
     // Messages quote file contents; never let one odd byte abort the report.
     std::fputs(
@@ -60,6 +58,7 @@ int RunInspect(int argc, char** argv) {
   } else {
     std::fputs(spd::render_text(summary).c_str(), stdout);
     std::printf("\nread in %.3f s\n", seconds);
+    std::fputs(spd::render_notes(ds).c_str(), stdout);
     std::printf("\n%zu problem%s\n", ds.problems.size(), ds.problems.size() == 1 ? "" : "s");
     for (const auto& p : ds.problems) std::printf("  %s\n", spd::to_string(p).c_str());
   }

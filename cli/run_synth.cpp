@@ -15,7 +15,7 @@ int RunSynth(int argc, char** argv) {
   CLI::App app{"Write a synthetic V2X-Seq-SPD tree to DIR/V2X-Seq-SPD and its ground truth to DIR/ground-truth",
                "covlm synth"};
   synth::SynthOptions o;
-  std::string out, images = "all", noise = "default", ego = "auto";
+  std::string out, images = "all", noise = "default", ego = "auto", conventions = "synthetic";
   app.add_option("--out", out, "output folder DIR (refused if it exists, unless --force)")->required();
   app.add_option("--seed", o.seed, "random seed; the same seed and options give the same bytes")->required();
   app.add_option("--sequences", o.sequences, "number of sequences (1..95)")->capture_default_str()->check(Finite(1, 95));
@@ -34,6 +34,9 @@ int RunSynth(int argc, char** argv) {
   app.add_option("--actors-max", o.actors_max, "most actors per sequence")->capture_default_str()->check(Finite(0, 1000));
   app.add_flag("--no-roadside-only", o.no_roadside_only, "drop every actor only the roadside would see");
   app.add_flag("--single-frame-actor", o.single_frame_actor, "add one actor per sequence seen in a single frame");
+  app.add_option("--conventions", conventions,
+                 "file conventions: synthetic, or real (every convention of the authors' own files)")
+      ->capture_default_str();
   app.add_flag("--force", o.force, "replace an existing DIR (only after a successful run)");
   try {
     app.parse(argc, argv);
@@ -43,10 +46,12 @@ int RunSynth(int argc, char** argv) {
   const auto im = synth::parse_image_mode(images);
   const auto nm = synth::parse_noise_mode(noise);
   const auto es = synth::parse_ego_script(ego);
-  if (!im || !nm || !es) {
-    std::fprintf(stderr, "covlm synth: bad --images, --noise or --ego-script value\n");
+  const auto cv = synth::parse_conventions(conventions);
+  if (!im || !nm || !es || !cv) {
+    std::fprintf(stderr, "covlm synth: bad --images, --noise, --ego-script or --conventions value\n");
     return 2;
   }
+  o.conventions = *cv;
   o.images = *im;
   o.noise = *nm;
   o.ego_script = *es;

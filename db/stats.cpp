@@ -97,6 +97,26 @@ ojson rule_layer_stats(WorkDb& db) {
                    {"infra_only_share", share(infra_only, objects)},
                    {"by_class_and_source", by_class},
                    {"by_motion_state", counts(c, "SELECT motion_state, COUNT(*) FROM objects GROUP BY motion_state ORDER BY motion_state")}};
+  // The L1 source view against the label's own from_side, where the labels carry it: veh agrees
+  // with ego_only, inf with infra_only, coop with both (docs/rule-layers.md).
+  {
+    ojson pairs = ojson::object();
+    int64_t compared = 0, agree = 0;
+    Statement s(c, "SELECT from_side, source, COUNT(*) FROM objects WHERE from_side != '' "
+                   "GROUP BY from_side, source ORDER BY from_side, source");
+    while (s.step()) {
+      const std::string side = s.text(0), source = s.text(1);
+      const int64_t n = s.int64(2);
+      pairs[side + " / " + source] = n;
+      compared += n;
+      if ((side == "veh" && source == "ego_only") || (side == "inf" && source == "infra_only") ||
+          (side == "coop" && source == "both"))
+        agree += n;
+    }
+    if (compared > 0)
+      st["objects"]["from_side_agreement"] = {
+          {"compared", compared}, {"agree", agree}, {"share", share(agree, compared)}, {"by_pair", std::move(pairs)}};
+  }
 
   std::vector<int64_t> per_frame;
   {
@@ -179,6 +199,12 @@ std::string format_rule_layer_stats(const ojson& st) {
       static_cast<long long>(rf["frames_with_any"].get<int64_t>()), 100.0 * rf["frames_with_any_share"].get<double>(),
       rf["median"].get<double>());
   add("motion states          %s\n", split_list(ob["by_motion_state"]).c_str());
+  if (ob.contains("from_side_agreement")) {
+    const auto& a = ob["from_side_agreement"];
+    add("source view vs from_side  %lld of %lld agree (%.2f%%); from_side / source view: %s\n",
+        static_cast<long long>(a["agree"].get<int64_t>()), static_cast<long long>(a["compared"].get<int64_t>()),
+        100.0 * a["share"].get<double>(), split_list(a["by_pair"]).c_str());
+  }
   out += "objects per class      (both / ego_only / infra_only / unmatched)\n";
   for (const auto& [cls, m] : ob["by_class_and_source"].items())
     add("  %-14s %6lld %6lld %6lld %6lld\n", cls.c_str(), static_cast<long long>(m.value("both", 0)),

@@ -131,6 +131,14 @@ void migrate_objects_v6(Connection& c) {
   }
 }
 
+// Version 8: each object's from_side, as its cooperative label says it (veh, inf, coop), beside
+// the source view the L1 rule derives, so `covlm stats` can show where the two agree. Empty in
+// rows written before, until the evidence stage runs again.
+void migrate_objects_v8(Connection& c) {
+  Statement has(c, "SELECT 1 FROM pragma_table_info('objects') WHERE name = 'from_side'");
+  if (!has.step()) c.exec("ALTER TABLE objects ADD COLUMN from_side TEXT NOT NULL DEFAULT ''");
+}
+
 json to_json_or_null(const std::string& s) { return s.empty() ? json() : json::parse(s); }
 
 // A derived number that is not finite (a speed over a zero time step, a distance from a 1e308
@@ -185,6 +193,7 @@ void WorkDb::migrate() {
   if (v < 5) migrate_review_v5(c);
   if (v < 6) migrate_objects_v6(c);
   if (v < 7) migrate_review_v7(c);
+  if (v < 8) migrate_objects_v8(c);
   c.set_user_version(kSchemaVersion);
   tx.commit();
 }
@@ -307,8 +316,8 @@ void WorkDb::replace_objects(const std::string& sample_id, const std::vector<Obj
               "source, ego_label_token, infra_label_token, ego_match_m, infra_match_m, local_x, local_y, "
               "x_lateral, y_forward, distance_m, bearing_deg, position_bin, speed_mps, yaw_rad, heading, "
               "motion_state, smoothed_speed_mps, yaw_change_deg, track_frames_in_window, window_extent_sec, "
-              "future_distance_m, future_speed_mps, future_heading_change_deg, future_lateral_m) "
-              "VALUES(?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)");
+              "future_distance_m, future_speed_mps, future_heading_change_deg, future_lateral_m, from_side) "
+              "VALUES(?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)");
   for (const auto& o : objects) {
     require_finite(sample_id, ("object " + std::to_string(o.object_index)).c_str(),
                    {{"ego_match_m", o.ego_match_m}, {"infra_match_m", o.infra_match_m}, {"local_x", o.local_x},
@@ -327,6 +336,7 @@ void WorkDb::replace_objects(const std::string& sample_id, const std::vector<Obj
         .bind(22, motion_state_name(o.motion)).bind(23, o.smoothed_speed_mps).bind(24, o.yaw_change_deg)
         .bind(25, o.track_frames_in_window).bind(26, o.window_extent_sec).bind(27, o.future_distance_m)
         .bind(28, o.future_speed_mps).bind(29, o.future_heading_change_deg).bind(30, o.future_lateral_m)
+        .bind(31, o.from_side)
         .run();
   }
 }
@@ -337,7 +347,7 @@ std::vector<ObjectRecord> WorkDb::objects(const std::string& sample_id) {
               "infra_label_token, ego_match_m, infra_match_m, local_x, local_y, x_lateral, y_forward, "
               "distance_m, bearing_deg, position_bin, speed_mps, yaw_rad, heading, motion_state, "
               "smoothed_speed_mps, yaw_change_deg, track_frames_in_window, window_extent_sec, "
-              "future_distance_m, future_speed_mps, future_heading_change_deg, future_lateral_m "
+              "future_distance_m, future_speed_mps, future_heading_change_deg, future_lateral_m, from_side "
               "FROM objects WHERE sample_id = ? ORDER BY object_index");
   s.bind(1, sample_id);
   std::vector<ObjectRecord> out;
@@ -375,6 +385,7 @@ std::vector<ObjectRecord> WorkDb::objects(const std::string& sample_id) {
     if (!s.is_null(26)) o.future_speed_mps = s.real(26);
     if (!s.is_null(27)) o.future_heading_change_deg = s.real(27);
     if (!s.is_null(28)) o.future_lateral_m = s.real(28);
+    o.from_side = s.text(29);
     out.push_back(std::move(o));
   }
   return out;

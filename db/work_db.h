@@ -17,7 +17,7 @@
 
 namespace covlm::db {
 
-inline constexpr int kSchemaVersion = 7;
+inline constexpr int kSchemaVersion = 8;
 
 class WorkDb {
  public:

@@ -113,6 +113,13 @@ synth::SynthOptions review_tree_options() {
   return o;
 }
 
+synth::SynthOptions with_real_conventions(synth::SynthOptions base) {
+  base.conventions = synth::Conventions::Real;
+  return base;
+}
+
+synth::SynthOptions real_tree_options() { return with_real_conventions(release_tree_options()); }
+
 std::string run_covlm(const std::string& args, int* exit_code, const std::string& prefix) {
   const std::string cmd = prefix + "'" + COVLM_BINARY + "' " + args + " 2>&1";
   std::string out;

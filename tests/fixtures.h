@@ -29,6 +29,13 @@ synth::SynthOptions release_tree_options();
 // 640x384 key-frame images, shared by the sheet, sheet-fit and window tests.
 synth::SynthOptions review_tree_options();
 
+// `base` with every convention of the authors' own files on (`covlm synth --conventions
+// real`): any test can run on a real-shaped tree through this.
+synth::SynthOptions with_real_conventions(synth::SynthOptions base);
+
+// The real-shaped tests' tree: the release tree's options with the real conventions.
+synth::SynthOptions real_tree_options();
+
 // Runs the covlm binary with `args` (already quoted as the shell needs), stdout and stderr
 // together; `prefix` goes before the binary (e.g. a command that drops privileges).
 std::string run_covlm(const std::string& args, int* exit_code, const std::string& prefix = "");

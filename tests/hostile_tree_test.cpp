@@ -210,6 +210,78 @@ std::vector<Case> cases() {
                  edit_text(r / cinfo, "\"delta_x\":1.5", "\"delta_x\":1e308");
                },
                cinfo, "*system_error_offset.delta_x", "expected a number in"});
+
+  // What an adversarial tester got through the reader unnoticed before.
+  const std::string coop_file = "cooperative/label/" + f.vehicle_frame + ".json";
+  const auto first_seen_by_vehicle = [](const json& j) {
+    for (size_t i = 0; i < j.size(); ++i)
+      if (j[i]["veh_token"] != "-1") return i;
+    return j.size();
+  };
+  v.push_back({"two boxes of one track in a cooperative label",
+               [=](const fs::path& r) {
+                 edit_json(r / coop_file, [](json& j) {
+                   json twin = j[0];
+                   twin["token"] = "twin-token";
+                   twin["veh_token"] = "-1";
+                   twin["inf_token"] = "-1";
+                   twin["3d_location"]["x"] = twin["3d_location"]["x"].get<double>() + 5.0;
+                   j.push_back(twin);
+                 });
+               },
+               coop_file, "*].track_id", "duplicate track_id"});
+  v.push_back({"duplicate token in a label file",
+               [=](const fs::path& r) {
+                 edit_json(r / f.label_file, [](json& j) {
+                   json twin = j[0];
+                   twin["track_id"] = "999999";
+                   j.push_back(twin);
+                 });
+               },
+               f.label_file, "*].token", "duplicate token"});
+  v.push_back({"cooperative side token matched twice",
+               [=](const fs::path& r) {
+                 edit_json(r / coop_file, [&](json& j) {
+                   const size_t i = first_seen_by_vehicle(j);
+                   json twin = j[i];
+                   twin["token"] = "twin-token";
+                   twin["track_id"] = "999998";
+                   j.push_back(twin);
+                 });
+               },
+               coop_file, "*].veh_token", "matched twice"});
+  v.push_back({"cooperative veh_frame_id that disagrees with the file",
+               [=](const fs::path& r) { edit_json(r / coop_file, [](json& j) { j[0]["veh_frame_id"] = "999999"; }); },
+               coop_file, "[0].veh_frame_id", "the pair's vehicle frame"});
+  v.push_back({"cooperative inf_frame_id that disagrees with the pair",
+               [=](const fs::path& r) { edit_json(r / coop_file, [](json& j) { j[0]["inf_frame_id"] = "999999"; }); },
+               coop_file, "[0].inf_frame_id", "the pair's infrastructure frame"});
+  v.push_back({"dangling veh_token",
+               [=](const fs::path& r) {
+                 edit_json(r / coop_file, [&](json& j) { j[first_seen_by_vehicle(j)]["veh_token"] = "no-such-box"; });
+               },
+               coop_file, "*].veh_token", "dangling"});
+  v.push_back({"cooperative timestamp that disagrees with data_info",
+               [=](const fs::path& r) {
+                 edit_json(r / coop_file, [](json& j) { j[0]["veh_pointcloud_timestamp"] = "1626155123000001"; });
+               },
+               coop_file, "[0].veh_pointcloud_timestamp", "the pointcloud_timestamp of vehicle frame"});
+  v.push_back({"xmin greater than xmax",
+               [=](const fs::path& r) {
+                 edit_json(r / f.label_file, [](json& j) {
+                   j[0]["2d_box"]["xmin"] = j[0]["2d_box"]["xmax"].get<double>() + 10.0;
+                 });
+               },
+               f.label_file, "[0].2d_box.xmin", "greater than xmax"});
+  v.push_back({"num_frames that disagrees with the sequence",
+               [](const fs::path& r) { set_vehicle_field(r, 3, "num_frames", 7); }, vinfo, "[3].num_frames",
+               "disagrees with start_frame_id"});
+  v.push_back({"duplicate JSON key",
+               [=](const fs::path& r) { edit_text(r / f.label_file, "\"token\":", "\"token\":\"x\",\"token\":"); },
+               f.label_file, "[0].token", "duplicate key"});
+  v.push_back({"newline in a data_info path",
+               [](const fs::path& r) { set_vehicle_field(r, 3, "image_path", "image/x.jpg\n\n0 problems\n"); }, vinfo,
+               "[3].image_path", "control character"});
   return v;
 }
 

@@ -20,6 +20,27 @@ struct Rigid3 {
   Rigid3 inverse() const { return {R.transpose(), -(R.transpose() * t)}; }
 };
 
+// p_b = A p_a + t with a general invertible A: the roadside virtuallidar_to_camera, which in the
+// release is the authors' combined projection (det about 0.83), not a rotation. Only the
+// transforms that chain poses are rigid.
+struct Affine3 {
+  Eigen::Matrix3d A = Eigen::Matrix3d::Identity();
+  Eigen::Vector3d t = Eigen::Vector3d::Zero();
+
+  Affine3() = default;
+  Affine3(const Eigen::Matrix3d& a, const Eigen::Vector3d& tr) : A(a), t(tr) {}
+  Affine3(const Rigid3& r) : A(r.R), t(r.t) {}  // NOLINT: every rigid transform is one
+
+  Eigen::Vector3d operator*(const Eigen::Vector3d& p) const { return A * p + t; }
+  // (a * b) applies b first, then a.
+  Affine3 operator*(const Affine3& b) const { return {A * b.A, A * b.t + t}; }
+  // The general inverse (LU); the caller has checked that A is not singular.
+  Affine3 inverse() const {
+    const Eigen::Matrix3d inv = A.inverse();
+    return {inv, -(inv * t)};
+  }
+};
+
 // Largest absolute entry of R^T R - I: the reader's orthonormality measure.
 double orthonormality_error(const Eigen::Matrix3d& R);
 // The nearest rotation (polar decomposition through the SVD), with det +1.

@@ -62,7 +62,7 @@ cv::Mat decode_jpeg_file(const std::filesystem::path& file);
 // One side's camera model and labels for one frame, read from the SPD tree.
 struct SideFiles {
   spd::Intrinsics intrinsics;
-  geom::Rigid3 lidar_to_camera;
+  geom::Affine3 lidar_to_camera;  // rigid on the vehicle side, a general 3x3 on the roadside
   std::map<std::string, spd::Label> lidar_labels;  // by token (label/lidar or label/virtuallidar)
   std::vector<spd::Label> camera_labels;           // label/camera
 };

@@ -7,6 +7,7 @@
 #include <tuple>
 
 #include "builder/layers/categories.h"
+#include "builder/layers/yaw_flip.h"
 #include "builder/spd/transforms.h"
 
 namespace covlm {
@@ -124,7 +125,8 @@ MotionResult classify_motion(const Track& track, int64_t t0_us, const MotionRule
   out.window_extent_s = static_cast<double>(last.t_us - first.t_us) * 1e-6;
   // Displacement over time, not path length: label jitter would otherwise read as speed.
   out.smoothed_speed_mps = out.window_extent_s > 0 ? (last.pos - first.pos).norm() / out.window_extent_s : 0.0;
-  out.yaw_change_deg = geom::wrap_angle(last.yaw - first.yaw) * kRadToDeg;
+  // A 180 deg flip of the box's yaw on a straight path is not a turn (yaw_flip.h).
+  out.yaw_change_deg = yaw_change_without_flips({&*lo, static_cast<size_t>(hi - lo)}).deg;
   if (out.smoothed_speed_mps < r.stopped_max_speed_mps) {
     double max_move = 0;
     for (const auto& o : track) max_move = std::max(max_move, (o.pos - track.front().pos).norm());
@@ -203,6 +205,7 @@ std::vector<ObjectRecord> build_frame_evidence(const spd::Dataset& ds, const spd
     o.track_id = l.track_id;
     o.category_raw = std::string(spd::class_name(l.type));
     o.category = std::string(category_name(public_category(l.type)));
+    o.from_side = std::string(spd::from_side_name(l.from_side));
     o.source = m.view;
     o.ego_match_m = m.ego_m;
     o.infra_match_m = m.infra_m;

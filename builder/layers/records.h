@@ -46,6 +46,7 @@ struct ObjectRecord {
   std::string track_id;       // cooperative track id
   std::string category;       // the public vocabulary (builder/layers/categories.h)
   std::string category_raw;   // the SPD class, as in the label file
+  std::string from_side;      // the cooperative label's own attribution: veh, inf or coop
   SourceView source = SourceView::Unmatched;
   std::string ego_label_token;    // matched ego-side label, empty if none
   std::string infra_label_token;  // matched roadside label, empty if none

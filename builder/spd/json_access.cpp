@@ -1,5 +1,7 @@
 #include "builder/spd/json_access.h"
 
+#include <array>
+
 #include <charconv>
 #include <cmath>
 #include <limits>
@@ -197,7 +199,24 @@ bool FileChecker::member(dom::object obj, const Path& obj_path, std::string_view
 }
 
 bool FileChecker::as_object(dom::element e, const Path& at, dom::object& out) {
-  if (e.get_object().get(out) == simdjson::SUCCESS) return true;
+  if (e.get_object().get(out) == simdjson::SUCCESS) {
+    // A repeated key is legal JSON, but readers disagree on which value counts (simdjson finds
+    // the first, Python's json the last): a problem, never a silent choice. Objects here have
+    // a dozen keys, so the quadratic scan over a stack array is cheaper than hashing.
+    std::array<std::string_view, 32> seen;
+    size_t n = 0;
+    for (auto field : out) {
+      const std::string_view k = field.key;
+      for (size_t i = 0; i < n && i < seen.size(); ++i)
+        if (seen[i] == k) {
+          problem(at.key(k), "duplicate key (readers disagree on which of its values counts)");
+          break;
+        }
+      if (n < seen.size()) seen[n] = k;
+      ++n;
+    }
+    return true;
+  }
   problem(at, "expected an object, found " + describe(e));
   return false;
 }

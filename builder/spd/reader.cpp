@@ -21,6 +21,7 @@
 #include <unordered_set>
 
 #include "builder/spd/json_access.h"
+#include "builder/spd/label_fixes.h"
 #include "builder/spd/validate.h"
 
 namespace covlm::spd {
@@ -57,6 +58,10 @@ std::string format_double(double v) {
 std::string unsafe_path_reason(std::string_view p) {
   if (p.empty()) return "expected a relative path, found an empty string";
   if (p.find('\0') != std::string_view::npos) return "path contains a NUL character";
+  // A newline or an escape sequence in a path can only forge terminal output; no file has one.
+  for (const char ch : p)
+    if (static_cast<unsigned char>(ch) < 0x20 || ch == 0x7f)
+      return "path " + in_quotes(escape_control(p)) + " contains a control character";
   if (p.front() == '/')
     return "absolute path " + in_quotes(p) + "; paths are relative to the side folder";
   int depth = 0;
@@ -266,6 +271,15 @@ class JsonFileParser {
 // ---------------------------------------------------------------------------------------------
 // data_info.json records
 
+void add_note(std::vector<ReaderNote>& notes, std::string_view what, const std::string& where) {
+  for (auto& n : notes)
+    if (n.what == what) {
+      ++n.count;
+      return;
+    }
+  notes.push_back({std::string(what), 1, where});
+}
+
 // What a string field holds, and so how it is checked beyond being a string.
 enum class StringKind : uint8_t {
   Path,        // names a file under the side folder: must not escape it
@@ -379,7 +393,9 @@ void read_infra_record(FileChecker& fc, dom::object o, const Path& p, InfraFrame
   }
 }
 
-void read_coop_record(FileChecker& fc, dom::object o, const Path& p, CoopPair& c) {
+constexpr std::string_view kEmptyOffsetNote = "system_error_offset \"\" (the DAIR-V2X-C form) read as zero";
+
+void read_coop_record(FileChecker& fc, dom::object o, const Path& p, CoopPair& c, std::vector<ReaderNote>& notes) {
   const std::pair<std::string_view, std::string*> frames[] = {{"vehicle_frame", &c.vehicle_frame},
                                                               {"infrastructure_frame", &c.infrastructure_frame}};
   for (const auto& [key, out] : frames)
@@ -396,6 +412,7 @@ void read_coop_record(FileChecker& fc, dom::object o, const Path& p, CoopPair& c
     // DAIR-V2X-C wrote "" for "no offset" (format spec §2.3); SPD readers add the numbers
     // directly, so "" is read as a zero offset and is not a problem.
     c.system_error_offset = {};
+    add_note(notes, kEmptyOffsetNote, fc.file() + ": field '" + op.str() + "'");
     return;
   }
   dom::object oo;
@@ -426,9 +443,9 @@ void read_data_info(JsonFileParser& jp, FileChecker& fc, std::vector<Record>& re
   for (dom::element e : a) {
     const Path p = rp.index(i);
     dom::object o;
+    const size_t before = fc.problem_count();
     if (fc.as_object(e, p, o)) {
       records.emplace_back();
-      const size_t before = fc.problem_count();
       read_record(fc, o, p, records.back());
       records.back().has_problems = fc.problem_count() != before;
       json_index.push_back(i);
@@ -488,6 +505,45 @@ void check_timestamps(FileChecker& fc, std::vector<Frame>& frames, const std::ve
         cur.has_problems = true;
       }
     }
+  }
+}
+
+int frame_number(const std::string& id) { return std::stoi(id); }  // 6 ASCII digits, checked
+
+// A vehicle record's num_frames must agree with its own start_frame_id and end_frame_id, and
+// its frame id must lie between them; a sequence may not list more frames than num_frames.
+// (A tree may hold part of a sequence, as the authors' example does, so fewer is fine.)
+void check_num_frames(FileChecker& fc, std::vector<VehicleFrame>& frames, const std::vector<size_t>& json_index) {
+  const Path rp;
+  std::map<std::string, std::pair<size_t, size_t>> listed;  // sequence -> (frames, first record)
+  for (size_t k = 0; k < frames.size(); ++k) {
+    VehicleFrame& f = frames[k];
+    const Path p = rp.index(json_index[k]);
+    if (!frame_id_problem(f.frame_id).empty() || !frame_id_problem(f.start_frame_id).empty() ||
+        !frame_id_problem(f.end_frame_id).empty() || !sequence_id_problem(f.sequence_id).empty())
+      continue;  // reported already
+    auto [it, inserted] = listed.emplace(f.sequence_id, std::make_pair(size_t{0}, k));
+    ++it->second.first;
+    const int start = frame_number(f.start_frame_id), end = frame_number(f.end_frame_id);
+    const int id = frame_number(f.frame_id);
+    if (f.num_frames != end - start + 1) {
+      fc.problem(p.key("num_frames"), "num_frames " + std::to_string(f.num_frames) + " disagrees with start_frame_id " +
+                                          in_quotes(f.start_frame_id) + " and end_frame_id " +
+                                          in_quotes(f.end_frame_id) + " (" + std::to_string(end - start + 1) +
+                                          " frames)");
+      f.has_problems = true;
+    } else if (id < start || id > end) {
+      fc.problem(p.key("frame_id"), "frame " + in_quotes(f.frame_id) + " lies outside its sequence's start_frame_id " +
+                                        in_quotes(f.start_frame_id) + " .. end_frame_id " + in_quotes(f.end_frame_id));
+      f.has_problems = true;
+    }
+  }
+  for (const auto& [seq, n] : listed) {
+    const VehicleFrame& f = frames[n.second];
+    if (n.first > static_cast<size_t>(std::max(f.num_frames, 0)))
+      fc.problem(rp.index(json_index[n.second]).key("num_frames"),
+                 "sequence " + in_quotes(seq) + " lists " + std::to_string(n.first) + " frames, more than its num_frames " +
+                     std::to_string(f.num_frames));
   }
 }
 
@@ -606,6 +662,36 @@ void read_rigid_file(FileChecker& fc, dom::element root, double tolerance, const
   if (fc.as_object(root, rp, o)) read_rigid(fc, o, rp, tolerance, translation_range, T);
 }
 
+// The roadside virtuallidar_to_camera: in the release a general 3x3 (det about 0.83, entries
+// such as -1.0012), the authors' combined projection, used as it is for LiDAR -> camera. Only
+// finite, sane entries and an invertible matrix are required; its determinant is shown by inspect.
+void read_projection_file(FileChecker& fc, dom::element root, geom::Affine3& T) {
+  const Path rp;
+  dom::object o;
+  if (!fc.as_object(root, rp, o)) return;
+  dom::element e;
+  std::array<double, 9> r{};
+  const Path mp = rp.key("rotation");
+  if (fc.member(o, rp, "rotation", e) && fc.as_matrix(e, mp, 3, 3, r)) {
+    bool ok = true;
+    for (size_t i = 0; i < 9; ++i) ok = fc.in_range(mp.index(i), r[i], ranges::kProjectionEntry) && ok;
+    const Eigen::Matrix3d A = Eigen::Map<const Eigen::Matrix<double, 3, 3, Eigen::RowMajor>>(r.data());
+    const double det = A.determinant();
+    if (ok && !(std::abs(det) > 1e-9)) {
+      fc.problem(mp, "singular: determinant " + format_double(det) + " (expected an invertible 3x3)");
+      ok = false;
+    }
+    if (ok) T.A = A;
+  }
+  std::array<double, 3> t{};
+  const Path tp = rp.key("translation");
+  if (fc.member(o, rp, "translation", e) && fc.as_matrix(e, tp, 3, 1, t)) {
+    bool ok = true;
+    for (size_t i = 0; i < 3; ++i) ok = fc.in_range(tp.index(i), t[i], ranges::kSensorTranslation) && ok;
+    if (ok) T.t = Eigen::Vector3d(t[0], t[1], t[2]);
+  }
+}
+
 // lidar_to_novatel is wrapped in "transform" in the release; several DAIR tools also accept
 // the bare form (`if 'transform' in calib`), and so do we.
 void read_lidar_to_novatel(FileChecker& fc, dom::element root, double tolerance, geom::Rigid3& T) {
@@ -679,7 +765,10 @@ void check_state(FileChecker& fc, const Path& p, std::string_view key, int v) {
   fc.in_range(p.key(key), v, ranges::kState);
 }
 
-void read_label_fields(FileChecker& fc, dom::object o, const Path& p, Label& l) {
+// `image_box`: the 2d_box is a box in this side's image (side labels). A cooperative label's
+// 2d_box is not (an `inf` object's reads xmin -23627.6, ymin -185581.3 in the release): it is
+// read as numbers, never range-checked, and never drawn.
+void read_label_fields(FileChecker& fc, dom::object o, const Path& p, Label& l, bool image_box) {
   if (fc.get_string(o, p, "token", l.token))
     if (std::string why = token_problem(l.token); !why.empty()) fc.problem(p.key("token"), why);
   std::string type;
@@ -702,20 +791,37 @@ void read_label_fields(FileChecker& fc, dom::object o, const Path& p, Label& l) 
     if (std::string why = track_id_problem(l.track_id, cone); !why.empty()) fc.problem(p.key("track_id"), why);
   if (fc.get_int(o, p, "truncated_state", l.truncated_state)) check_state(fc, p, "truncated_state", l.truncated_state);
   if (fc.get_int(o, p, "occluded_state", l.occluded_state)) check_state(fc, p, "occluded_state", l.occluded_state);
-  fc.get_number(o, p, "alpha", l.alpha, ranges::kAngle);
-  read_numbers_of(fc, o, p, "2d_box", ranges::kPixel,
+  // alpha is not normalised on the vehicle side (4.69 occurs) and always 0 on the roadside; it
+  // is not used, so only a finite number is required.
+  fc.get_number(o, p, "alpha", l.alpha);
+  const Range box_range = image_box ? ranges::kPixel : ranges::kAnyFinite;
+  read_numbers_of(fc, o, p, "2d_box", box_range,
                   {{"xmin", &l.box2d.xmin},
                    {"ymin", &l.box2d.ymin},
                    {"xmax", &l.box2d.xmax},
                    {"ymax", &l.box2d.ymax}});
+  if (image_box) {
+    const Path bp = p.key("2d_box");
+    if (l.box2d.xmin > l.box2d.xmax)
+      fc.problem(bp.key("xmin"), "xmin " + format_double(l.box2d.xmin) + " is greater than xmax " +
+                                     format_double(l.box2d.xmax));
+    if (l.box2d.ymin > l.box2d.ymax)
+      fc.problem(bp.key("ymin"), "ymin " + format_double(l.box2d.ymin) + " is greater than ymax " +
+                                     format_double(l.box2d.ymax));
+  }
+  // By key: the release writes l, w, h (the format doc shows h, w, l).
   read_numbers_of(fc, o, p, "3d_dimensions", ranges::kLabelDimension, {{"h", &l.h}, {"w", &l.w}, {"l", &l.l}});
   read_numbers_of(fc, o, p, "3d_location", ranges::kLabelLocation,
                   {{"x", &l.center.x()}, {"y", &l.center.y()}, {"z", &l.center.z()}});
   fc.get_number(o, p, "rotation", l.yaw, ranges::kAngle);
 }
 
+void read_label_fields(FileChecker& fc, dom::object o, const Path& p, Label& l) {
+  read_label_fields(fc, o, p, l, true);
+}
+
 void read_label_fields(FileChecker& fc, dom::object o, const Path& p, CoopLabel& l) {
-  read_label_fields(fc, o, p, static_cast<Label&>(l));
+  read_label_fields(fc, o, p, static_cast<Label&>(l), false);
   std::string side;
   if (fc.get_string(o, p, "from_side", side)) {
     if (auto s = parse_from_side(side))
@@ -738,32 +844,162 @@ void read_label_fields(FileChecker& fc, dom::object o, const Path& p, CoopLabel&
       if (std::string why = token_problem(*out); !why.empty()) fc.problem(p.key(key), why);
 }
 
+constexpr std::string_view kDuplicateTrackNote = "duplicate track_id in a side label file (later boxes dropped)";
+
+bool tracked(const std::string& track_id) { return !track_id.empty() && track_id != "-1"; }
+
+// The position in `kept` of a box with the same value of `member`, or -1.
+template <class L, class M>
+long same_as(const std::vector<L>& kept, const L& l, std::string M::*member) {
+  for (size_t k = 0; k < kept.size(); ++k)
+    if (kept[k].*member == l.*member) return static_cast<long>(k);
+  return -1;
+}
+
+// A later box that repeats a kept one's token, track id (or, cooperatively, side token):
+// true after reporting it. The release's side label files repeat track ids within a frame (the
+// official UniV2X tooling keeps the first): counted in `notes`, not a problem. Everything else
+// would attach the wrong box to a track or a match, so it is a problem.
+template <class L>
+bool repeats_a_kept_box(FileChecker& fc, const Path& p, const std::vector<L>& kept,
+                        const std::vector<size_t>& kept_at, const L& l, std::vector<ReaderNote>& notes) {
+  const auto where = [&](long k) { return " (first at [" + std::to_string(kept_at[static_cast<size_t>(k)]) + "])"; };
+  if (long k = same_as(kept, l, &L::token); k >= 0) {
+    fc.problem(p.key("token"), "duplicate token " + in_quotes(l.token) + where(k));
+    return true;
+  }
+  if (tracked(l.track_id)) {
+    if (long k = same_as(kept, l, &L::track_id); k >= 0) {
+      if constexpr (std::is_same_v<L, CoopLabel>) {
+        fc.problem(p.key("track_id"), "duplicate track_id " + in_quotes(l.track_id) + where(k) +
+                                          ": two boxes of one track in one frame");
+      } else {
+        add_note(notes, kDuplicateTrackNote, fc.file() + ": field '" + p.key("track_id").str() + "'");
+      }
+      return true;
+    }
+  }
+  if constexpr (std::is_same_v<L, CoopLabel>) {
+    for (auto member : {&CoopLabel::veh_token, &CoopLabel::inf_token}) {
+      if (l.*member == "-1") continue;
+      if (long k = same_as(kept, l, member); k >= 0) {
+        fc.problem(p.key(member == &CoopLabel::veh_token ? "veh_token" : "inf_token"),
+                   "duplicate side token " + in_quotes(l.*member) + where(k) + ": one side box matched twice");
+        return true;
+      }
+    }
+  }
+  return false;
+}
+
 // A label file is an array of boxes. A box with any problem is left out (a box with a guessed
 // class or centre would mislead every later stage); the problem list says which and why.
-template <class L>
-void read_label_file(FileChecker& fc, dom::element root, std::vector<L>& out) {
+struct NoExtraCheck {
+  void operator()(FileChecker&, const Path&, const Label&) const {}
+};
+
+// `extra(fc, path, box)` checks a box against the rest of the tree (a cooperative box against
+// its pair's frames); a problem it records leaves the box out like any other.
+template <class L, class Extra = NoExtraCheck>
+void read_label_file(FileChecker& fc, dom::element root, std::vector<L>& out, std::vector<ReaderNote>& notes,
+                     Extra extra = {}) {
   const Path rp;
   dom::array a;
   if (!fc.as_array(root, rp, a)) return;
   out.reserve(a.size());
+  std::vector<size_t> kept_at;
   size_t i = 0;
   for (dom::element e : a) {
+    const size_t at = i;
     const Path p = rp.index(i++);
     dom::object o;
+    const size_t before = fc.problem_count();  // a duplicate key (as_object) leaves the box out too
     if (!fc.as_object(e, p, o)) continue;
     L l;
-    const size_t before = fc.problem_count();
     read_label_fields(fc, o, p, l);
-    if (fc.problem_count() == before) out.push_back(std::move(l));
+    if (fc.problem_count() == before) extra(fc, p, l);
+    if (fc.problem_count() != before || repeats_a_kept_box(fc, p, out, kept_at, l, notes)) continue;
+    out.push_back(std::move(l));
+    kept_at.push_back(at);
   }
 }
 
 // ---------------------------------------------------------------------------------------------
 // Per-frame work (run on the worker threads; each touches only its own frame and problems)
 
+// A cooperative box must agree with its pair: its frame ids are the pair's, its timestamps are
+// the frames' point-cloud times, and a side token names a box of that side's label file. Each
+// disagreement, as the adversarial trees showed, would attach the wrong side box or time.
+constexpr std::string_view kFixedAwayNote =
+    "cooperative box naming a side box the label fixes deleted (kept, its side view absent)";
+
+struct PairCheck {
+  const Dataset& ds;
+  const CoopPair& pair;
+  const LabelFixes& fixes;
+  std::vector<ReaderNote>& notes;
+
+  // Whether the label fixes deleted `token` from `side`'s label file of `frame`.
+  bool deleted_by_fixes(FixSide side, const std::string& frame, const std::string& token) const {
+    if (const std::vector<size_t>* idx = fixes.of(side, frame))
+      for (size_t i : *idx)
+        if (!fixes.fixes[i].new_type && fixes.fixes[i].token == token) return true;
+    return false;
+  }
+
+  template <class L>
+  static bool has_token(const std::vector<L>& labels, const std::string& token) {
+    for (const auto& l : labels)
+      if (l.token == token) return true;
+    return false;
+  }
+
+  void operator()(FileChecker& fc, const Path& p, const CoopLabel& l) const {
+    const VehicleFrame* vf = ds.find_vehicle(pair.vehicle_frame);
+    const InfraFrame* inf = ds.find_infra(pair.infrastructure_frame);
+    if (l.veh_frame_id != "-1" && l.veh_frame_id != pair.vehicle_frame)
+      fc.problem(p.key("veh_frame_id"), "expected the pair's vehicle frame " + in_quotes(pair.vehicle_frame) +
+                                            " (the file's name), found " + in_quotes(l.veh_frame_id));
+    if (l.inf_frame_id != "-1" && l.inf_frame_id != pair.infrastructure_frame)
+      fc.problem(p.key("inf_frame_id"), "expected the pair's infrastructure frame " +
+                                            in_quotes(pair.infrastructure_frame) + ", found " +
+                                            in_quotes(l.inf_frame_id));
+    if (vf != nullptr && vf->pointcloud_timestamp > 0 && l.veh_pointcloud_timestamp != vf->pointcloud_timestamp)
+      fc.problem(p.key("veh_pointcloud_timestamp"),
+                 "expected " + std::to_string(vf->pointcloud_timestamp) + " (the pointcloud_timestamp of vehicle frame " +
+                     in_quotes(pair.vehicle_frame) + "), found " + std::to_string(l.veh_pointcloud_timestamp));
+    if (inf != nullptr && inf->pointcloud_timestamp > 0 && l.inf_pointcloud_timestamp != inf->pointcloud_timestamp)
+      fc.problem(p.key("inf_pointcloud_timestamp"),
+                 "expected " + std::to_string(inf->pointcloud_timestamp) +
+                     " (the pointcloud_timestamp of infrastructure frame " + in_quotes(pair.infrastructure_frame) +
+                     "), found " + std::to_string(l.inf_pointcloud_timestamp));
+    const auto where = [&](std::string_view key) { return fc.file() + ": field '" + p.key(key).str() + "'"; };
+    if (vf != nullptr && l.veh_token != "-1" && !has_token(vf->labels_lidar, l.veh_token) &&
+        !has_token(vf->labels_camera, l.veh_token)) {
+      if (deleted_by_fixes(FixSide::Vehicle, pair.vehicle_frame, l.veh_token))
+        add_note(notes, kFixedAwayNote, where("veh_token"));
+      else
+        fc.problem(p.key("veh_token"), "dangling: no box of vehicle frame " + in_quotes(pair.vehicle_frame) +
+                                         " has the token " + in_quotes(l.veh_token));
+    }
+    if (inf != nullptr && l.inf_token != "-1" && !has_token(inf->labels_virtuallidar, l.inf_token) &&
+        !has_token(inf->labels_camera, l.inf_token)) {
+      if (deleted_by_fixes(FixSide::Infra, pair.infrastructure_frame, l.inf_token))
+        add_note(notes, kFixedAwayNote, where("inf_token"));
+      else
+        fc.problem(p.key("inf_token"), "dangling: no box of infrastructure frame " +
+                                           in_quotes(pair.infrastructure_frame) + " has the token " +
+                                           in_quotes(l.inf_token));
+    }
+  }
+};
+
 struct FrameLoader {
+  const Dataset* ds;  // read by the cooperative checks, once every side frame is loaded
   const ReadOptions& options;
   JsonFileParser& parser;
+  const LabelFixes& fixes;
+  std::vector<char>& fix_applied;  // one per fix; each fix's frame is loaded by one task only
 
   // Parses side/rel and hands the root element to `fn`. Unsafe or empty paths were reported on
   // data_info.json and are skipped here.
@@ -781,7 +1017,7 @@ struct FrameLoader {
            parser.is_regular_file(join(side, rel));
   }
 
-  void load(VehicleFrame& f, std::vector<Problem>& out) {
+  void load(VehicleFrame& f, std::vector<Problem>& out, std::vector<ReaderNote>& notes) {
     const double tol = options.rotation_tolerance;
     VehicleCalib& c = f.calib;
     with_file(kVehicleSide, f.calib_camera_intrinsic_path, out,
@@ -802,22 +1038,23 @@ struct FrameLoader {
         });
     if (options.load_labels) {
       with_file(kVehicleSide, f.label_lidar_std_path, out,
-                [&](FileChecker& fc, dom::element d) { read_label_file(fc, d, f.labels_lidar); });
+                [&](FileChecker& fc, dom::element d) { read_label_file(fc, d, f.labels_lidar, notes); });
+      apply_label_fixes(fixes, FixSide::Vehicle, f.frame_id, f.labels_lidar, fix_applied);
       with_file(kVehicleSide, f.label_camera_std_path, out,
-                [&](FileChecker& fc, dom::element d) { read_label_file(fc, d, f.labels_camera); });
+                [&](FileChecker& fc, dom::element d) { read_label_file(fc, d, f.labels_camera, notes); });
     }
     f.image_present = present(kVehicleSide, f.image_path);
     f.pointcloud_present = present(kVehicleSide, f.pointcloud_path);
   }
 
-  void load(InfraFrame& f, std::vector<Problem>& out) {
+  void load(InfraFrame& f, std::vector<Problem>& out, std::vector<ReaderNote>& notes) {
     const double tol = options.rotation_tolerance;
     InfraCalib& c = f.calib;
     with_file(kInfraSide, f.calib_camera_intrinsic_path, out,
               [&](FileChecker& fc, dom::element d) { read_intrinsics(fc, d, c.intrinsics); });
     with_file(kInfraSide, f.calib_virtuallidar_to_camera_path, out,
               [&](FileChecker& fc, dom::element d) {
-                read_rigid_file(fc, d, tol, ranges::kSensorTranslation, c.virtuallidar_to_camera);
+                read_projection_file(fc, d, c.virtuallidar_to_camera);
               });
     with_file(kInfraSide, f.calib_virtuallidar_to_world_path, out,
               [&](FileChecker& fc, dom::element d) {
@@ -825,21 +1062,25 @@ struct FrameLoader {
               });
     if (options.load_labels) {
       with_file(kInfraSide, f.label_lidar_std_path, out, [&](FileChecker& fc, dom::element d) {
-        read_label_file(fc, d, f.labels_virtuallidar);
+        read_label_file(fc, d, f.labels_virtuallidar, notes);
       });
+      apply_label_fixes(fixes, FixSide::Infra, f.frame_id, f.labels_virtuallidar, fix_applied);
       with_file(kInfraSide, f.label_camera_std_path, out,
-                [&](FileChecker& fc, dom::element d) { read_label_file(fc, d, f.labels_camera); });
+                [&](FileChecker& fc, dom::element d) { read_label_file(fc, d, f.labels_camera, notes); });
     }
     f.image_present = present(kInfraSide, f.image_path);
     f.pointcloud_present = present(kInfraSide, f.pointcloud_path);
   }
 
-  void load(CoopPair& p, std::vector<Problem>& out) {
+  void load(CoopPair& p, std::vector<Problem>& out, std::vector<ReaderNote>& notes) {
     // A malformed vehicle frame id was reported and names no file ("0/../x" would otherwise
     // open cooperative/x.json).
     if (!options.load_labels || !frame_id_problem(p.vehicle_frame).empty()) return;
     with_file(kCoopSide, "label/" + p.vehicle_frame + ".json", out,
-              [&](FileChecker& fc, dom::element d) { read_label_file(fc, d, p.labels); });
+              [&](FileChecker& fc, dom::element d) {
+                read_label_file(fc, d, p.labels, notes, PairCheck{*ds, p, fixes, notes});
+              });
+    apply_label_fixes(fixes, FixSide::Coop, p.vehicle_frame, p.labels, fix_applied);
   }
 };
 
@@ -916,6 +1157,7 @@ Dataset read_dataset(const fs::path& root, const ReadOptions& options) {
     read_data_info(jp, vfc, ds.vehicle, veh_json, read_vehicle_record);
     index_frames(vfc, ds.vehicle, veh_json, ds.vehicle_index);
     check_timestamps(vfc, ds.vehicle, veh_json);
+    check_num_frames(vfc, ds.vehicle, veh_json);
 
     FileChecker ifc(join(kInfraSide, "data_info.json"), info_problems);
     read_data_info(jp, ifc, ds.infra, inf_json, read_infra_record);
@@ -923,28 +1165,47 @@ Dataset read_dataset(const fs::path& root, const ReadOptions& options) {
     check_timestamps(ifc, ds.infra, inf_json);
 
     FileChecker cfc(join(kCoopSide, "data_info.json"), info_problems);
-    read_data_info(jp, cfc, ds.coop, coop_json, read_coop_record);
+    read_data_info(jp, cfc, ds.coop, coop_json, [&](FileChecker& f, dom::object o, const Path& p, CoopPair& c) {
+      read_coop_record(f, o, p, c, ds.notes);
+    });
     check_coop_pairs(cfc, ds, coop_json);
   }
 
+  // The label fixes, before any label file is read.
+  LabelFixes fixes;
+  if (!options.label_fixes.empty()) {
+    fixes = load_label_fixes(options.label_fixes, info_problems);
+    ds.label_fixes.file = fixes.file;
+    ds.label_fixes.sha256 = fixes.sha256;
+    ds.label_fixes.entries = fixes.fixes.size();
+  }
+  std::vector<char> fix_applied(fixes.fixes.size(), 0);
+
   // 2. Every per-frame file on a pool of threads. Each task collects its own problems; they are
   //    merged in task order so the result does not depend on the thread count or scheduling.
+  //    The side frames first, then the pairs, whose boxes are checked against the side frames.
   const size_t nv = ds.vehicle.size(), ni = ds.infra.size(), nc = ds.coop.size();
   std::vector<std::vector<Problem>> task_problems(nv + ni + nc);
+  std::vector<std::vector<ReaderNote>> task_notes(nv + ni + nc);
   int threads = options.threads;
   if (threads <= 0) threads = static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-  run_pool(task_problems.size(), threads, [&] {
-    // Per thread: one parser and one buffer, reused for every file this thread reads.
-    return [&, parser = std::make_shared<JsonFileParser>(root_str)](size_t t) {
-      FrameLoader loader{options, *parser};
-      if (t < nv)
-        loader.load(ds.vehicle[t], task_problems[t]);
-      else if (t < nv + ni)
-        loader.load(ds.infra[t - nv], task_problems[t]);
-      else
-        loader.load(ds.coop[t - nv - ni], task_problems[t]);
-    };
-  });
+  const auto run_tasks = [&](size_t first, size_t count) {
+    run_pool(count, threads, [&] {
+      // Per thread: one parser and one buffer, reused for every file this thread reads.
+      return [&, parser = std::make_shared<JsonFileParser>(root_str)](size_t k) {
+        const size_t t = first + k;
+        FrameLoader loader{&ds, options, *parser, fixes, fix_applied};
+        if (t < nv)
+          loader.load(ds.vehicle[t], task_problems[t], task_notes[t]);
+        else if (t < nv + ni)
+          loader.load(ds.infra[t - nv], task_problems[t], task_notes[t]);
+        else
+          loader.load(ds.coop[t - nv - ni], task_problems[t], task_notes[t]);
+      };
+    });
+  };
+  run_tasks(0, nv + ni);
+  run_tasks(nv + ni, nc);
 
   for (size_t t = 0; t < task_problems.size(); ++t) {
     if (task_problems[t].empty()) continue;
@@ -957,6 +1218,15 @@ Dataset read_dataset(const fs::path& root, const ReadOptions& options) {
   }
   ds.problems = std::move(info_problems);
   for (auto& tp : task_problems) append(ds.problems, std::move(tp));
+  for (auto& tn : task_notes)
+    for (auto& n : tn) {
+      auto it = std::find_if(ds.notes.begin(), ds.notes.end(), [&](const ReaderNote& m) { return m.what == n.what; });
+      if (it == ds.notes.end())
+        ds.notes.push_back(std::move(n));
+      else
+        it->count += n.count;
+    }
+  for (const char a : fix_applied) ++(a ? ds.label_fixes.applied : ds.label_fixes.not_found);
   ds.maps = list_maps(root, ds.problems);
   return ds;
 }

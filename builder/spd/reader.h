@@ -8,11 +8,16 @@
 
 namespace covlm::spd {
 
+// The reader's tolerances and inputs, shared by `covlm inspect` and `covlm build` (the same
+// command-line options fill it in both: cli/options.h add_read_options).
 struct ReadOptions {
   int threads = 0;              // 0: one per hardware thread
   bool load_labels = true;      // false: data_info and calibration only
   double rotation_tolerance = 1e-3;  // max |R^T R - I| accepted before projecting to SO(3)
   bool check_media = true;      // stat image_path/pointcloud_path to fill *_present
+  // The official label fixes (UniV2X update_label_info.json) applied to the label files as
+  // they are read; empty: none. Dataset::label_fixes reports what they did.
+  std::filesystem::path label_fixes;
 };
 
 // Reads root/{vehicle-side,infrastructure-side,cooperative}/data_info.json and every file they

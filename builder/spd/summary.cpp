@@ -6,6 +6,8 @@
 #include <map>
 #include <set>
 
+#include "builder/spd/validate.h"
+
 namespace covlm::spd {
 namespace {
 
@@ -106,6 +108,10 @@ Summary summarize(const Dataset& ds) {
   for (const auto& f : ds.infra) {
     auto& a = seq(f.sequence_id);
     ++a.s.infra_frames;
+    const double det = f.calib.virtuallidar_to_camera.A.determinant();
+    s.infra_projection_det_min = s.infra_projections == 0 ? det : std::min(s.infra_projection_det_min, det);
+    s.infra_projection_det_max = s.infra_projections == 0 ? det : std::max(s.infra_projection_det_max, det);
+    ++s.infra_projections;
     if (!f.intersection_loc.empty()) a.intersections.insert(f.intersection_loc);
     count(s.infra_virtuallidar, f.labels_virtuallidar);
     count(s.infra_camera, f.labels_camera);
@@ -130,7 +136,7 @@ Summary summarize(const Dataset& ds) {
 
 std::string render_text(const Summary& s) {
   std::string out;
-  out += "V2X-Seq-SPD tree " + s.root + "\n";
+  out += "V2X-Seq-SPD tree " + escape_control(s.root) + "\n";
   out += table({{"frames", "vehicle", std::to_string(s.vehicle_frames), "infrastructure",
                  std::to_string(s.infra_frames), "cooperative pairs", std::to_string(s.coop_pairs)},
                 {"images present", "vehicle", std::to_string(s.vehicle_images), "infrastructure",
@@ -139,17 +145,25 @@ std::string render_text(const Summary& s) {
                  "infrastructure", std::to_string(s.infra_pointclouds)}},
                "");
   out += "maps (" + std::to_string(s.maps.size()) +
-         "): " + (s.maps.empty() ? std::string("none") : join_names(s.maps, ", ")) + "\n";
+         "): " + (s.maps.empty() ? std::string("none") : escape_control(join_names(s.maps, ", "))) + "\n";
+  if (s.infra_projections > 0) {
+    char buf[160];
+    std::snprintf(buf, sizeof buf,
+                  "roadside virtuallidar_to_camera: determinant %.4f to %.4f over %zu frames (a general 3x3, "
+                  "used as it is; information, not a problem)\n",
+                  s.infra_projection_det_min, s.infra_projection_det_max, s.infra_projections);
+    out += buf;
+  }
 
   out += "\nsequences (" + std::to_string(s.sequences.size()) + ")\n";
   std::vector<std::vector<std::string>> rows{
       {"sequence", "vehicle", "infra", "pairs", "span_s", "intersection"}};
   size_t tv = 0, ti = 0, tc = 0;
   for (const auto& q : s.sequences) {
-    rows.push_back({q.sequence_id.empty() ? std::string("(none)") : q.sequence_id,
+    rows.push_back({q.sequence_id.empty() ? std::string("(none)") : escape_control(q.sequence_id),
                     std::to_string(q.vehicle_frames), std::to_string(q.infra_frames),
                     std::to_string(q.coop_pairs), fixed1(q.vehicle_span_s),
-                    q.intersections.empty() ? std::string("-") : join_names(q.intersections, ",")});
+                    q.intersections.empty() ? std::string("-") : escape_control(join_names(q.intersections, ","))});
     tv += q.vehicle_frames;
     ti += q.infra_frames;
     tc += q.coop_pairs;
@@ -205,7 +219,36 @@ nlohmann::ordered_json to_json(const Summary& s) {
                   {"infra_camera", counts_json(s.infra_camera)},
                   {"cooperative", counts_json(s.coop)},
                   {"cooperative_by_from_side", std::move(by_side)}};
+  j["infra_projection_determinant"] = {{"frames", s.infra_projections},
+                                       {"min", s.infra_projection_det_min},
+                                       {"max", s.infra_projection_det_max}};
   j["problems"] = s.problems;
+  return j;
+}
+
+std::string render_notes(const Dataset& ds) {
+  std::string out;
+  const LabelFixReport& f = ds.label_fixes;
+  if (!f.file.empty())
+    out += "\nlabel fixes " + escape_control(f.file) + " (sha256 " + f.sha256 + "): " + std::to_string(f.entries) +
+           " entries, " + std::to_string(f.applied) + " applied, " + std::to_string(f.not_found) + " not found\n";
+  if (!ds.notes.empty()) {
+    out += "\nhandled by rule, not problems (" + std::to_string(ds.notes.size()) + ")\n";
+    for (const auto& n : ds.notes)
+      out += "  " + std::to_string(n.count) + " x " + n.what + "; first: " + escape_control(n.first) + "\n";
+  }
+  return out;
+}
+
+nlohmann::ordered_json notes_json(const Dataset& ds) {
+  using ojson = nlohmann::ordered_json;
+  ojson notes = ojson::array();
+  for (const auto& n : ds.notes) notes.push_back({{"what", n.what}, {"count", n.count}, {"first", n.first}});
+  ojson j = {{"notes", std::move(notes)}};
+  const LabelFixReport& f = ds.label_fixes;
+  if (!f.file.empty())
+    j["label_fixes"] = {{"file", f.file}, {"sha256", f.sha256}, {"entries", f.entries},
+                        {"applied", f.applied}, {"not_found", f.not_found}};
   return j;
 }
 

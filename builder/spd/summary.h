@@ -35,6 +35,10 @@ struct Summary {
   size_t vehicle_images = 0, vehicle_pointclouds = 0;  // files present on disk
   size_t infra_images = 0, infra_pointclouds = 0;
   std::vector<std::string> maps;
+  // The roadside virtuallidar_to_camera is a general 3x3 in the release (det about 0.83):
+  // its determinant over the frames read, shown as information, not a problem.
+  size_t infra_projections = 0;
+  double infra_projection_det_min = 0, infra_projection_det_max = 0;
   size_t problems = 0;
 };
 
@@ -43,5 +47,10 @@ Summary summarize(const Dataset& ds);
 // Aligned plain-text tables, ending with a newline.
 std::string render_text(const Summary& s);
 nlohmann::ordered_json to_json(const Summary& s);
+
+// What the reader handled by rule rather than as a problem (Dataset::notes) and what the label
+// fixes did: a text block for inspect (empty when there is nothing to say) and its JSON.
+std::string render_notes(const Dataset& ds);
+nlohmann::ordered_json notes_json(const Dataset& ds);
 
 }  // namespace covlm::spd

@@ -17,12 +17,12 @@ geom::Rigid3 infra_lidar_to_vehicle_lidar(const InfraCalib& inf, const VehicleCa
 }
 
 std::optional<Eigen::Vector2d> project_to_image(const Intrinsics& k,
-                                                const geom::Rigid3& lidar_to_camera,
+                                                const geom::Affine3& lidar_to_camera,
                                                 const Eigen::Vector3d& p_lidar) {
   return geom::project_camera_point(k.K, lidar_to_camera * p_lidar);
 }
 
-std::optional<Box2D> project_box(const Intrinsics& k, const geom::Rigid3& lidar_to_camera,
+std::optional<Box2D> project_box(const Intrinsics& k, const geom::Affine3& lidar_to_camera,
                                  const Label& label) {
   Box2D b{std::numeric_limits<double>::max(), std::numeric_limits<double>::max(),
           std::numeric_limits<double>::lowest(), std::numeric_limits<double>::lowest()};

@@ -20,12 +20,13 @@ geom::Rigid3 infra_lidar_to_vehicle_lidar(const InfraCalib& inf, const VehicleCa
                                           const SystemErrorOffset& offset);
 
 // A LiDAR-frame point to pixels through lidar_to_camera and K; nullopt behind the camera.
+// lidar_to_camera is rigid on the vehicle side and a general 3x3 on the roadside (geom::Affine3).
 std::optional<Eigen::Vector2d> project_to_image(const Intrinsics& k,
-                                                const geom::Rigid3& lidar_to_camera,
+                                                const geom::Affine3& lidar_to_camera,
                                                 const Eigen::Vector3d& p_lidar);
 
 // The pixel rectangle spanned by a label's 8 corners; nullopt if any corner is behind the camera.
-std::optional<Box2D> project_box(const Intrinsics& k, const geom::Rigid3& lidar_to_camera,
+std::optional<Box2D> project_box(const Intrinsics& k, const geom::Affine3& lidar_to_camera,
                                  const Label& label);
 
 }  // namespace covlm::spd

@@ -1,5 +1,7 @@
 #include "builder/spd/types.h"
 
+#include "builder/spd/validate.h"
+
 #include <algorithm>
 #include <cctype>
 
@@ -42,9 +44,10 @@ std::optional<FromSide> parse_from_side(std::string_view s) {
 }
 
 std::string to_string(const Problem& p) {
-  std::string out = p.file;
-  if (!p.field.empty()) out += ": field '" + p.field + "'";
-  out += ": " + p.message;
+  // Every part may quote the tree's own bytes: escaped, so one problem is always one line.
+  std::string out = escape_control(p.file);
+  if (!p.field.empty()) out += ": field '" + escape_control(p.field) + "'";
+  out += ": " + escape_control(p.message);
   return out;
 }
 

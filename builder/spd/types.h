@@ -70,7 +70,8 @@ struct VehicleCalib {
 
 struct InfraCalib {
   Intrinsics intrinsics;
-  geom::Rigid3 virtuallidar_to_camera;
+  // Not a rotation in the release: the authors' combined 3x3 (det about 0.83), used as it is.
+  geom::Affine3 virtuallidar_to_camera;
   geom::Rigid3 virtuallidar_to_world;
 };
 
@@ -137,6 +138,20 @@ struct Problem {
 };
 std::string to_string(const Problem& p);
 
+// Something the release has and the reader handles by a documented rule instead of reporting
+// a problem (docs/spd-reader.md, "Handled, not problems"): how often, and where first.
+struct ReaderNote {
+  std::string what;   // a stable name such as "duplicate track_id (later boxes dropped)"
+  size_t count = 0;
+  std::string first;  // "file: field" of the first occurrence, in problem order
+};
+
+// What --label-fixes did: the file, its SHA-256, and how many of its entries found their token.
+struct LabelFixReport {
+  std::string file, sha256;  // empty when no fixes file was given
+  size_t entries = 0, applied = 0, not_found = 0;
+};
+
 struct Dataset {
   std::string root;
   std::vector<VehicleFrame> vehicle;  // data_info.json order
@@ -147,6 +162,8 @@ struct Dataset {
   std::unordered_map<std::string, size_t> infra_index;
   std::unordered_map<std::string, size_t> coop_index;     // vehicle frame id -> position
   std::vector<Problem> problems;      // every problem, in a deterministic order
+  std::vector<ReaderNote> notes;      // handled by rule, not problems; deterministic order
+  LabelFixReport label_fixes;
 
   const VehicleFrame* find_vehicle(const std::string& id) const;
   const InfraFrame* find_infra(const std::string& id) const;

@@ -71,6 +71,22 @@ std::string token_problem(std::string_view s) {
   return "expected a token of 1 to 128 characters from A-Z a-z 0-9 . _ -, found " + quoted(s);
 }
 
+std::string escape_control(std::string_view s) {
+  std::string out;
+  out.reserve(s.size());
+  for (const char ch : s) {
+    const auto c = static_cast<unsigned char>(ch);
+    if (c < 0x20 || c == 0x7f) {
+      char buf[8];
+      std::snprintf(buf, sizeof buf, "\\x%02x", c);
+      out += buf;
+    } else {
+      out += ch;
+    }
+  }
+  return out;
+}
+
 std::string range_problem(double v, const Range& r) {
   if (std::isfinite(v) && v >= r.lo && v <= r.hi) return {};
   std::string unit = *r.unit ? std::string(" ") + r.unit : std::string();

@@ -17,6 +17,10 @@ std::string track_id_problem(std::string_view s, bool minus_one_allowed);
 // A label token: 1 to 128 characters of [A-Za-z0-9._-] (UUIDs, "-1").
 std::string token_problem(std::string_view s);
 
+// `s` with every control byte (below 0x20, and 0x7f) written as an escape (\x0a), so text taken from a tree (a path, an id) cannot start a new line or move the
+// cursor on a terminal: a crafted path must not forge a "0 problems" line. Other bytes stay.
+std::string escape_control(std::string_view s);
+
 // The closed range [lo, hi] a number must lie in, with the unit used in messages.
 struct Range {
   double lo, hi;
@@ -27,10 +31,12 @@ namespace ranges {
 inline constexpr Range kLabelLocation{-1e4, 1e4, "m"};      // 3d_location, in a LiDAR frame
 inline constexpr Range kLabelDimension{0, 100, "m"};        // 3d_dimensions h, w, l
 inline constexpr Range kAngle{-6.2832, 6.2832, "rad"};      // rotation, alpha (about [-pi, pi])
-inline constexpr Range kPixel{-1e5, 1e5, "px"};             // 2d_box
+inline constexpr Range kPixel{-1e5, 1e5, "px"};             // a side label's 2d_box
+inline constexpr Range kAnyFinite{-1.7e308, 1.7e308, ""};  // a cooperative 2d_box: not an image box
 inline constexpr Range kState{0, 3, ""};                    // truncated_state, occluded_state
 inline constexpr Range kSensorTranslation{-1e3, 1e3, "m"};  // lidar/virtual lidar to camera, to novatel
 inline constexpr Range kWorldTranslation{-1e8, 1e8, "m"};   // novatel_to_world, virtuallidar_to_world
+inline constexpr Range kProjectionEntry{-1e3, 1e3, ""};  // virtuallidar_to_camera's 3x3
 inline constexpr Range kIntrinsic{-1e6, 1e6, "px"};         // cam_K / P entries
 inline constexpr Range kDistortion{-1e3, 1e3, ""};          // cam_D
 inline constexpr Range kOffset{-100, 100, "m"};             // system_error_offset

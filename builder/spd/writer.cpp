@@ -20,7 +20,7 @@ ojson translation(const Eigen::Vector3d& t, const WriteVariants& v) {
   return ojson::array({ojson::array({t.x()}), ojson::array({t.y()}), ojson::array({t.z()})});
 }
 
-void label_common(ojson& j, const Label& l) {
+void label_common(ojson& j, const Label& l, const WriteVariants& v) {
   j["token"] = l.token;
   j["type"] = std::string(class_name(l.type));
   j["track_id"] = l.track_id;
@@ -29,7 +29,10 @@ void label_common(ojson& j, const Label& l) {
   j["alpha"] = l.alpha;
   j["2d_box"] = {{"xmin", l.box2d.xmin}, {"ymin", l.box2d.ymin}, {"xmax", l.box2d.xmax},
                  {"ymax", l.box2d.ymax}};
-  j["3d_dimensions"] = {{"h", l.h}, {"w", l.w}, {"l", l.l}};
+  if (v.dimensions_lwh)
+    j["3d_dimensions"] = {{"l", l.l}, {"w", l.w}, {"h", l.h}};
+  else
+    j["3d_dimensions"] = {{"h", l.h}, {"w", l.w}, {"l", l.l}};
   j["3d_location"] = {{"x", l.center.x()}, {"y", l.center.y()}, {"z", l.center.z()}};
   j["rotation"] = l.yaw;
 }
@@ -40,14 +43,14 @@ std::string dump(const ojson& j) { return j.dump(); }
 
 ojson label_to_json(const Label& l, const WriteVariants& v) {
   ojson j = ojson::object();
-  label_common(j, l);
+  label_common(j, l, v);
   if (v.extra_keys) j["covlm_extra"] = {{"note", "ignored by readers"}};
   return j;
 }
 
 ojson coop_label_to_json(const CoopLabel& l, const WriteVariants& v) {
   ojson j = ojson::object();
-  label_common(j, l);
+  label_common(j, l, v);
   j["from_side"] = std::string(from_side_name(l.from_side));
   j["veh_pointcloud_timestamp"] = std::to_string(l.veh_pointcloud_timestamp);
   j["inf_pointcloud_timestamp"] = std::to_string(l.inf_pointcloud_timestamp);
@@ -61,9 +64,9 @@ ojson coop_label_to_json(const CoopLabel& l, const WriteVariants& v) {
   return j;
 }
 
-ojson rigid_to_json(const geom::Rigid3& T, const WriteVariants& v) {
+ojson rigid_to_json(const geom::Affine3& T, const WriteVariants& v) {
   ojson j = ojson::object();
-  j["rotation"] = matrix_rows(T.R);
+  j["rotation"] = matrix_rows(T.A);
   j["translation"] = translation(T.t, v);
   if (v.extra_keys) j["relative_error"] = {{"delta_x", 0.0}, {"delta_y", 0.0}};
   return j;
@@ -80,6 +83,19 @@ ojson intrinsics_to_json(const Intrinsics& k, const WriteVariants& v) {
                   k.K(1, 2), k.K(2, 0), k.K(2, 1), k.K(2, 2)};
   }
   if (v.extra_keys) j["width"] = 1920;
+  return j;
+}
+
+ojson ros_intrinsics_to_json(const Intrinsics& k, int width, int height) {
+  ojson j = ojson::object();
+  j["height"] = height;
+  j["width"] = width;
+  j["distortion_model"] = "plumb_bob";
+  j["cam_D"] = k.D;
+  j["cam_K"] = {k.K(0, 0), k.K(0, 1), k.K(0, 2), k.K(1, 0), k.K(1, 1), k.K(1, 2), k.K(2, 0), k.K(2, 1), k.K(2, 2)};
+  j["R"] = {1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0};
+  j["P"] = {k.K(0, 0), k.K(0, 1), k.K(0, 2), 0.0, k.K(1, 0), k.K(1, 1),
+            k.K(1, 2), 0.0, k.K(2, 0), k.K(2, 1), k.K(2, 2), 0.0};
   return j;
 }
 
@@ -126,8 +142,10 @@ ojson infra_info_to_json(const InfraFrame& f, const WriteVariants& v) {
   for (const auto& r : f.valid_frames_splits)
     splits.push_back({{"start_frame_id", r.start_frame_id}, {"end_frame_id", r.end_frame_id}});
   j["valid_frames_splits"] = splits;
-  if (v.num_frames_as_string) j["num_frames"] = std::to_string(f.num_frames);
-  else j["num_frames"] = f.num_frames;
+  if (!v.infra_without_num_frames) {
+    if (v.num_frames_as_string) j["num_frames"] = std::to_string(f.num_frames);
+    else j["num_frames"] = f.num_frames;
+  }
   j["sequence_id"] = f.sequence_id;
   if (v.extra_keys) j["covlm_extra"] = nullptr;
   return j;
@@ -139,8 +157,9 @@ ojson coop_info_to_json(const CoopPair& p, const WriteVariants& v) {
   j["infrastructure_frame"] = p.infrastructure_frame;
   j["vehicle_sequence"] = p.vehicle_sequence;
   j["infrastructure_sequence"] = p.infrastructure_sequence;
-  j["system_error_offset"] = {{"delta_x", p.system_error_offset.delta_x},
-                              {"delta_y", p.system_error_offset.delta_y}};
+  const auto entry = [&](double d) { return v.integral_zero_offset && d == 0.0 ? ojson(0) : ojson(d); };
+  j["system_error_offset"] = {{"delta_x", entry(p.system_error_offset.delta_x)},
+                              {"delta_y", entry(p.system_error_offset.delta_y)}};
   if (v.extra_keys) j["covlm_extra"] = true;
   return j;
 }
@@ -180,7 +199,10 @@ void write_dataset_json(const Dataset& ds, const fs::path& root, const WriteVari
   ojson inf_info = ojson::array();
   for (const auto& f : ds.infra) {
     inf_info.push_back(infra_info_to_json(f, v));
-    write_text_file(inf / f.calib_camera_intrinsic_path, dump(intrinsics_to_json(f.calib.intrinsics, v)));
+    write_text_file(inf / f.calib_camera_intrinsic_path,
+                    dump(v.infra_ros_width > 0
+                             ? ros_intrinsics_to_json(f.calib.intrinsics, v.infra_ros_width, v.infra_ros_height)
+                             : intrinsics_to_json(f.calib.intrinsics, v)));
     write_text_file(inf / f.calib_virtuallidar_to_camera_path,
                     dump(rigid_to_json(f.calib.virtuallidar_to_camera, v)));
     write_text_file(inf / f.calib_virtuallidar_to_world_path,

@@ -19,12 +19,20 @@ struct WriteVariants {
   bool intrinsics_as_P = false;           // a 3x4 "P" instead of "cam_K"
   bool num_frames_as_string = false;      // "210" instead of 210
   bool extra_keys = false;                // unknown keys the reader must ignore
+  // The shapes of the authors' own files (`covlm synth --conventions real`):
+  bool dimensions_lwh = false;            // 3d_dimensions keys in the order l, w, h
+  bool integral_zero_offset = false;      // a zero system_error_offset entry as the integer 0
+  bool infra_without_num_frames = false;  // roadside data_info records without num_frames
+  // > 0: roadside intrinsics ROS-style (height, width, distortion_model, cam_D, cam_K, R, P)
+  int infra_ros_width = 0, infra_ros_height = 0;
 };
 
 nlohmann::ordered_json label_to_json(const Label& l, const WriteVariants& v = {});
 nlohmann::ordered_json coop_label_to_json(const CoopLabel& l, const WriteVariants& v = {});
-nlohmann::ordered_json rigid_to_json(const geom::Rigid3& T, const WriteVariants& v = {});
+nlohmann::ordered_json rigid_to_json(const geom::Affine3& T, const WriteVariants& v = {});
 nlohmann::ordered_json intrinsics_to_json(const Intrinsics& k, const WriteVariants& v = {});
+// As the roadside camera_intrinsic of the release: ROS CameraInfo keys, P = [K | 0].
+nlohmann::ordered_json ros_intrinsics_to_json(const Intrinsics& k, int width, int height);
 nlohmann::ordered_json vehicle_info_to_json(const VehicleFrame& f, const WriteVariants& v = {});
 nlohmann::ordered_json infra_info_to_json(const InfraFrame& f, const WriteVariants& v = {});
 nlohmann::ordered_json coop_info_to_json(const CoopPair& p, const WriteVariants& v = {});

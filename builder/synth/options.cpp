@@ -29,6 +29,14 @@ std::optional<NoiseMode> parse_noise_mode(std::string_view s) {
   return std::nullopt;
 }
 
+std::string_view conventions_name(Conventions c) { return c == Conventions::Real ? "real" : "synthetic"; }
+
+std::optional<Conventions> parse_conventions(std::string_view s) {
+  if (s == "synthetic") return Conventions::Synthetic;
+  if (s == "real") return Conventions::Real;
+  return std::nullopt;
+}
+
 int frames_of(const SynthOptions& o, int k) {
   const size_t i = static_cast<size_t>(k);
   if (k >= 0 && i < o.frames_per_sequence.size() && o.frames_per_sequence[i] > 0)
@@ -65,6 +73,8 @@ nlohmann::ordered_json options_to_json(const SynthOptions& o) {
   j["actors_max"] = o.actors_max;
   j["no_roadside_only"] = o.no_roadside_only;
   j["single_frame_actor"] = o.single_frame_actor;
+  // Only when not the default, so the manifests of existing trees keep their bytes.
+  if (o.conventions != Conventions::Synthetic) j["conventions"] = std::string(conventions_name(o.conventions));
   j["split_file"] = o.split_file.empty() ? std::string("official") : o.split_file.filename().string();
   return j;
 }

@@ -20,6 +20,11 @@ std::string_view image_mode_name(ImageMode m);  // "all", "keyframes", "none"
 std::optional<ImageMode> parse_image_mode(std::string_view s);
 std::string_view noise_mode_name(NoiseMode m);  // "default", "off"
 std::optional<NoiseMode> parse_noise_mode(std::string_view s);
+// Synthetic: the format spec's tidy shapes. Real: also every convention of the authors' own
+// files (docs/synthetic-data.md, "Real conventions"), so tests read real-shaped trees.
+enum class Conventions { Synthetic, Real };
+std::string_view conventions_name(Conventions c);  // "synthetic", "real"
+std::optional<Conventions> parse_conventions(std::string_view s);
 
 struct SynthOptions {
   uint64_t seed = 1;
@@ -42,6 +47,7 @@ struct SynthOptions {
   // Add one pedestrian per sequence that exists only around one key frame (just ahead of the
   // ego), so its cooperative track has a single observation.
   bool single_frame_actor = false;
+  Conventions conventions = Conventions::Synthetic;
   bool force = false;  // generate_tree: replace an existing output folder (after success)
   // The sequence split (templates/spd-sequence-split.json shape); empty: the official one.
   std::filesystem::path split_file;

@@ -12,6 +12,7 @@
 #include "builder/synth/generate.h"
 #include "builder/synth/map_json.h"
 #include "builder/synth/pcd.h"
+#include "builder/synth/real_conventions.h"
 #include "builder/synth/render.h"
 #include "builder/util/parallel.h"
 
@@ -46,7 +47,9 @@ TreeSummary generate_tree(const SynthOptions& o, const fs::path& out_arg) {
   try {
     GeneratedData g = generate_dataset(o);
     const fs::path spd_root = staging / "V2X-Seq-SPD";
-    spd::write_dataset_json(g.dataset, spd_root);
+    const spd::WriteVariants variants =
+        o.conventions == Conventions::Real ? apply_real_conventions(g.dataset, o) : spd::WriteVariants{};
+    spd::write_dataset_json(g.dataset, spd_root, variants);
     for (const auto& layout : g.maps) spd::write_text_file(spd_root / "maps" / (layout.name + ".json"), map_json(layout));
     for (const char* side : {"vehicle-side", "infrastructure-side"}) fs::create_directories(spd_root / side / "image");
 

@@ -29,7 +29,7 @@ const ViewRules& view_rules() {
 views::SideFiles camera_side() {
   views::SideFiles s;
   s.intrinsics.K << 1000, 0, 960, 0, 1000, 540, 0, 0, 1;
-  s.lidar_to_camera.R << 0, -1, 0, 0, 0, -1, 1, 0, 0;
+  s.lidar_to_camera.A << 0, -1, 0, 0, 0, -1, 1, 0, 0;
   return s;
 }
 

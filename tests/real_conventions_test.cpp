@@ -85,7 +85,9 @@ TEST(RealConventions, Fact01_RoadsideProjectionIsAGeneral3x3) {
     const auto a = spd::project_to_image(f.calib.intrinsics, f.calib.virtuallidar_to_camera, g.labels_virtuallidar[i].center);
     const auto b = spd::project_to_image(g.calib.intrinsics, g.calib.virtuallidar_to_camera, g.labels_virtuallidar[i].center);
     ASSERT_EQ(a.has_value(), b.has_value());
-    if (a) EXPECT_LT((*a - *b).norm(), 1e-6);
+    if (a) {
+      EXPECT_LT((*a - *b).norm(), 1e-6);
+    }
   }
   // Its general inverse undoes it.
   const geom::Affine3& T = f.calib.virtuallidar_to_camera;
@@ -136,8 +138,12 @@ TEST(RealConventions, Fact05_FromSideMinusOneAndCooperativeTypes) {
     const spd::VehicleFrame* vf = real().find_vehicle(p.vehicle_frame);
     for (const auto& l : p.labels) {
       ++sides[l.from_side];
-      if (l.from_side == spd::FromSide::Veh) EXPECT_EQ(l.inf_token, "-1");
-      if (l.from_side == spd::FromSide::Inf) EXPECT_EQ(l.veh_track_id, "-1");
+      if (l.from_side == spd::FromSide::Veh) {
+        EXPECT_EQ(l.inf_token, "-1");
+      }
+      if (l.from_side == spd::FromSide::Inf) {
+        EXPECT_EQ(l.veh_track_id, "-1");
+      }
       if (vf && l.veh_token != "-1")
         for (const auto& s : vf->labels_lidar)
           if (s.token == l.veh_token && s.type != l.type) ++retyped;

@@ -169,6 +169,24 @@ Dataset make_dataset(int nv = 3, int ni = 3) {
                                 p.infrastructure_frame)};
     ds.coop.push_back(std::move(p));
   }
+  // Each cooperative box agrees with its pair: the frames' point-cloud times, and side tokens
+  // of boxes those frames have (a different box per cooperative box).
+  for (auto& p : ds.coop) {
+    const VehicleFrame& vf = ds.vehicle[static_cast<size_t>(std::stoi(p.vehicle_frame))];
+    const InfraFrame& inf = ds.infra[static_cast<size_t>(std::stoi(p.infrastructure_frame) - 10)];
+    std::vector<std::string> veh_tokens, inf_tokens;
+    for (const auto* side : {&vf.labels_lidar, &vf.labels_camera})
+      for (const auto& l : *side) veh_tokens.push_back(l.token);
+    for (const auto* side : {&inf.labels_virtuallidar, &inf.labels_camera})
+      for (const auto& l : *side) inf_tokens.push_back(l.token);
+    size_t nv_used = 0, ni_used = 0;
+    for (auto& l : p.labels) {
+      l.veh_pointcloud_timestamp = vf.pointcloud_timestamp;
+      l.inf_pointcloud_timestamp = inf.pointcloud_timestamp;
+      if (l.veh_token != "-1") l.veh_token = veh_tokens.at(nv_used++);
+      if (l.inf_token != "-1") l.inf_token = inf_tokens.at(ni_used++);
+    }
+  }
   return ds;
 }
 
@@ -244,6 +262,12 @@ void expect_labels_eq(const std::vector<L>& a, const std::vector<L>& b) {
 // bit-exact (reading the same values twice).
 void expect_rigid_eq(const geom::Rigid3& a, const geom::Rigid3& b, double tol) {
   EXPECT_LE((a.R - b.R).cwiseAbs().maxCoeff(), tol) << a.R << "\nvs\n" << b.R;
+  EXPECT_EQ(a.t, b.t);
+}
+
+// The roadside projection is read as the general 3x3 it is, never projected.
+void expect_rigid_eq(const geom::Affine3& a, const geom::Affine3& b, double tol) {
+  EXPECT_LE((a.A - b.A).cwiseAbs().maxCoeff(), tol) << a.A << "\nvs\n" << b.A;
   EXPECT_EQ(a.t, b.t);
 }
 

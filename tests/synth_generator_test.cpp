@@ -332,7 +332,7 @@ TEST(SynthLayout, CalibrationIsRigidAndConstantPerRig) {
 TEST(SynthLabels, EveryLabelsProjectedCentreLiesInsideIts2dBox) {
   const GeneratedData& g = medium();
   size_t n = 0;
-  const auto check = [&](const spd::Intrinsics& k, const geom::Rigid3& l2c, const spd::Label& l, const char* what) {
+  const auto check = [&](const spd::Intrinsics& k, const geom::Affine3& l2c, const spd::Label& l, const char* what) {
     const auto px = spd::project_to_image(k, l2c, l.center);
     ASSERT_TRUE(px.has_value()) << what;
     EXPECT_TRUE(inside(l.box2d, *px)) << what << " " << l.token;

@@ -520,8 +520,8 @@ void check_num_frames(FileChecker& fc, std::vector<VehicleFrame>& frames, const 
     VehicleFrame& f = frames[k];
     const Path p = rp.index(json_index[k]);
     if (!frame_id_problem(f.frame_id).empty() || !frame_id_problem(f.start_frame_id).empty() ||
-        !frame_id_problem(f.end_frame_id).empty() || !sequence_id_problem(f.sequence_id).empty())
-      continue;  // reported already
+        !frame_id_problem(f.end_frame_id).empty() || !sequence_id_problem(f.sequence_id).empty() || f.has_problems)
+      continue;  // reported already (a record with a problem, such as an unreadable num_frames, adds no more)
     auto [it, inserted] = listed.emplace(f.sequence_id, std::make_pair(size_t{0}, k));
     ++it->second.first;
     const int start = frame_number(f.start_frame_id), end = frame_number(f.end_frame_id);

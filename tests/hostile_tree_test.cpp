@@ -383,15 +383,13 @@ TEST(HostileTree, AllowedProblemsLeaveTheAffectedFramesOutAndAreRecorded) {
   BuildOptions o = build_options(bad, db);
   o.allow_problems = true;
   const BuildReport r = run_build(o);
-  // The bad box, and its consequence: the cooperative box naming it dangles (same pair).
-  ASSERT_EQ(r.problems.size(), 2u);
-  EXPECT_NE(r.problems[1].find("dangling"), std::string::npos) << r.problems[1];
+  EXPECT_EQ(r.problems.size(), 1u);
   EXPECT_EQ(r.excluded_pairs, std::vector<std::string>{f.vehicle_frame});
   EXPECT_EQ(r.excluded_vehicle_frames, 1);
 
   db::WorkDb w(db);
   EXPECT_EQ(w.meta("reader_problems_allowed"), "true");
-  EXPECT_EQ(w.meta("reader_problems"), "2");
+  EXPECT_EQ(w.meta("reader_problems"), "1");
   EXPECT_EQ(nlohmann::json::parse(*w.meta("excluded_pairs")), nlohmann::json::array({f.vehicle_frame}));
   EXPECT_NE(w.meta("reader_problem_list")->find("3d_location.x"), std::string::npos);
   const auto frames = w.frames();

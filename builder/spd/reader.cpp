@@ -957,10 +957,11 @@ struct PairCheck {
   void operator()(FileChecker& fc, const Path& p, const CoopLabel& l) const {
     const VehicleFrame* vf = ds.find_vehicle(pair.vehicle_frame);
     const InfraFrame* inf = ds.find_infra(pair.infrastructure_frame);
-    if (l.veh_frame_id != "-1" && l.veh_frame_id != pair.vehicle_frame)
+    // A pair naming a frame its side does not list was reported on the pair; no cascade here.
+    if (vf != nullptr && l.veh_frame_id != "-1" && l.veh_frame_id != pair.vehicle_frame)
       fc.problem(p.key("veh_frame_id"), "expected the pair's vehicle frame " + in_quotes(pair.vehicle_frame) +
                                             " (the file's name), found " + in_quotes(l.veh_frame_id));
-    if (l.inf_frame_id != "-1" && l.inf_frame_id != pair.infrastructure_frame)
+    if (inf != nullptr && l.inf_frame_id != "-1" && l.inf_frame_id != pair.infrastructure_frame)
       fc.problem(p.key("inf_frame_id"), "expected the pair's infrastructure frame " +
                                             in_quotes(pair.infrastructure_frame) + ", found " +
                                             in_quotes(l.inf_frame_id));
@@ -974,7 +975,8 @@ struct PairCheck {
                      " (the pointcloud_timestamp of infrastructure frame " + in_quotes(pair.infrastructure_frame) +
                      "), found " + std::to_string(l.inf_pointcloud_timestamp));
     const auto where = [&](std::string_view key) { return fc.file() + ": field '" + p.key(key).str() + "'"; };
-    if (vf != nullptr && l.veh_token != "-1" && !has_token(vf->labels_lidar, l.veh_token) &&
+    // A side frame with a problem may have lost the box named (reported there already).
+    if (vf != nullptr && !vf->has_problems && l.veh_token != "-1" && !has_token(vf->labels_lidar, l.veh_token) &&
         !has_token(vf->labels_camera, l.veh_token)) {
       if (deleted_by_fixes(FixSide::Vehicle, pair.vehicle_frame, l.veh_token))
         add_note(notes, kFixedAwayNote, where("veh_token"));
@@ -982,7 +984,7 @@ struct PairCheck {
         fc.problem(p.key("veh_token"), "dangling: no box of vehicle frame " + in_quotes(pair.vehicle_frame) +
                                          " has the token " + in_quotes(l.veh_token));
     }
-    if (inf != nullptr && l.inf_token != "-1" && !has_token(inf->labels_virtuallidar, l.inf_token) &&
+    if (inf != nullptr && !inf->has_problems && l.inf_token != "-1" && !has_token(inf->labels_virtuallidar, l.inf_token) &&
         !has_token(inf->labels_camera, l.inf_token)) {
       if (deleted_by_fixes(FixSide::Infra, pair.infrastructure_frame, l.inf_token))
         add_note(notes, kFixedAwayNote, where("inf_token"));
@@ -1205,17 +1207,18 @@ Dataset read_dataset(const fs::path& root, const ReadOptions& options) {
     });
   };
   run_tasks(0, nv + ni);
-  run_tasks(nv + ni, nc);
-
-  for (size_t t = 0; t < task_problems.size(); ++t) {
+  // Marked before the pairs are read: a box a side file lost to a problem is reported once,
+  // not again as every cooperative reference to it.
+  for (size_t t = 0; t < nv + ni; ++t) {
     if (task_problems[t].empty()) continue;
     if (t < nv)
       ds.vehicle[t].has_problems = true;
-    else if (t < nv + ni)
-      ds.infra[t - nv].has_problems = true;
     else
-      ds.coop[t - nv - ni].has_problems = true;
+      ds.infra[t - nv].has_problems = true;
   }
+  run_tasks(nv + ni, nc);
+  for (size_t t = nv + ni; t < task_problems.size(); ++t)
+    if (!task_problems[t].empty()) ds.coop[t - nv - ni].has_problems = true;
   ds.problems = std::move(info_problems);
   for (auto& tp : task_problems) append(ds.problems, std::move(tp));
   for (auto& tn : task_notes)

@@ -397,6 +397,7 @@ Rules load_rules(const std::filesystem::path& path) {
       r.fail("record_consistency.risk.low_min_distance_m", "expected at least high_max_distance_m");
     rules.record_consistency = rcr;
   }
+  const bool v1 = rules.generation < 2;
   if (j.contains("limits")) {
     if (v1) r.fail("limits", "not a rules-v1 section (rules-v1 files take the default limits)");
     const json& lim = r.at(j, "", "limits");

@@ -95,7 +95,7 @@ struct VersionedField {
   const char* field;
   int since;
 };
-constexpr std::array<VersionedField, 10> kVersionedFields = {{
+constexpr std::array<VersionedField, 14> kVersionedFields = {{
     {"cdqa.roadside_slot", 2},
     {"cdqa.slot_fallback", 2},
     {"cdqa.unanswerable_answer", 2},
@@ -103,9 +103,13 @@ constexpr std::array<VersionedField, 10> kVersionedFields = {{
     {"views", 2},
     {"evaluation_decoding", 2},
     {"record_consistency", 2},
+    {"limits", 2},
     {"cdqa.token_scheme", 3},
     {"cdqa.catalog_sources", 3},
     {"views.label_text", 3},
+    {"evidence.motion.queue_lane_types", 3},
+    {"evidence.motion.never_queued_classes", 3},
+    {"evidence.motion.stopped_max_window_displacement_m", 3},
 }};
 
 const json* find_field(const json& j, const std::string& dotted) {
@@ -233,17 +237,10 @@ void load_v2_fields(const Reader& r, const json& j, Rules& rules) {
 }
 
 // rules-v3's motion fields (the map rule's evidence.motion.queue_lane_types and
-// never_queued_classes, and stopped_max_window_displacement_m): refused in a v1 or v2 file,
-// required from v3 on.
+// never_queued_classes, and stopped_max_window_displacement_m): required from v3 on; an older
+// file carrying them was refused by refuse_later_fields.
 void load_motion_v3_fields(const Reader& r, const json& mo, Rules& rules) {
-  static constexpr std::array<const char*, 3> kKeys = {"queue_lane_types", "never_queued_classes",
-                                                       "stopped_max_window_displacement_m"};
-  if (rules.version == "rules-v1" || rules.version == "rules-v2") {
-    for (const char* k : kKeys)
-      if (mo.contains(k))
-        r.fail(std::string("evidence.motion.") + k, "not a " + rules.version + " field (the map rule came with rules-v3)");
-    return;
-  }
+  if (rules.generation < 3) return;
   auto& m = rules.evidence.motion;
   m.queue_lane_types = r.strings(mo, "evidence.motion", "queue_lane_types");
   if (m.queue_lane_types.empty()) r.fail("evidence.motion.queue_lane_types", "expected at least one lane type");
@@ -397,17 +394,14 @@ Rules load_rules(const std::filesystem::path& path) {
       r.fail("record_consistency.risk.low_min_distance_m", "expected at least high_max_distance_m");
     rules.record_consistency = rcr;
   }
-  const bool v1 = rules.generation < 2;
-  if (j.contains("limits")) {
-    if (v1) r.fail("limits", "not a rules-v1 section (rules-v1 files take the default limits)");
+  // rules-v1 files take the default limits (refuse_later_fields refused the section there).
+  if (rules.generation >= 2) {
     const json& lim = r.at(j, "", "limits");
     const int text = r.integer(lim, "limits", "text_field_max_chars");
     const int note = r.integer(lim, "limits", "note_max_chars");
     if (text < 1) r.fail("limits.text_field_max_chars", "expected a positive integer");
     if (note < 1) r.fail("limits.note_max_chars", "expected a positive integer");
     rules.limits = {static_cast<size_t>(text), static_cast<size_t>(note)};
-  } else if (!v1) {
-    r.fail("limits", "missing (required from rules-v2 on)");
   }
   r.refuse_unread(j, "");
   return rules;
